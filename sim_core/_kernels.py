@@ -22,7 +22,7 @@ BW = 11  # half bandwidth of the block-tridiagonal 6-DOF system
 # ---------------------------------------------------------------------------------- SO(3)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def hat(v: np.ndarray, out: np.ndarray) -> None:
     """out = [v]_x (3x3 skew matrix)."""
     out[0, 0] = 0.0
@@ -36,7 +36,7 @@ def hat(v: np.ndarray, out: np.ndarray) -> None:
     out[2, 2] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def so3_exp(v: np.ndarray, out: np.ndarray) -> None:
     """Rodrigues: out = exp([v]_x), exact for any angle |v| (rad)."""
     th2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
@@ -59,7 +59,7 @@ def so3_exp(v: np.ndarray, out: np.ndarray) -> None:
     out[2, 1] = a * x + b * y * z
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _quat_of(R):
     """Rotation matrix -> unit quaternion (x, y, z, w), w >= 0 (Shepperd's method), as a tuple."""
     tr = R[0, 0] + R[1, 1] + R[2, 2]
@@ -81,13 +81,13 @@ def _quat_of(R):
     return x / nrm, y / nrm, z / nrm, w / nrm
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mat_to_quat(R: np.ndarray, q: np.ndarray) -> None:
     """Rotation matrix -> unit quaternion q = (x, y, z, w) with w >= 0."""
     q[0], q[1], q[2], q[3] = _quat_of(R)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def quat_to_mat(q: np.ndarray, R: np.ndarray) -> None:
     """Unit quaternion (x, y, z, w) -> rotation matrix (normalises q first)."""
     n = math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
@@ -103,7 +103,7 @@ def quat_to_mat(q: np.ndarray, R: np.ndarray) -> None:
     R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def so3_log(R: np.ndarray, out: np.ndarray) -> None:
     """out = log(R) as a rotation vector (rad), |out| <= pi; robust near 0 and pi via the quaternion."""
     x, y, z, w = _quat_of(R)
@@ -117,7 +117,7 @@ def so3_log(R: np.ndarray, out: np.ndarray) -> None:
     out[2] = f * z
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def so3_jr(v: np.ndarray, out: np.ndarray) -> None:
     """Right Jacobian of SO(3): exp(v + d) ~ exp(v) exp(Jr(v) d);
     Jr = I - (1 - cos t)/t^2 [v]x + (t - sin t)/t^3 [v]x^2, [v]x^2 = v v^T - t^2 I."""
@@ -132,7 +132,7 @@ def so3_jr(v: np.ndarray, out: np.ndarray) -> None:
     _i_hat_hat2(v, th2, -a, b, out)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def so3_jr_inv(v: np.ndarray, out: np.ndarray) -> None:
     """Inverse right Jacobian: log(exp(v) exp(d)) ~ v + Jr^-1(v) d (valid for |v| < 2 pi);
     Jr^-1 = I + [v]x / 2 + (1/t^2 - (1 + cos t)/(2 t sin t)) [v]x^2."""
@@ -145,7 +145,7 @@ def so3_jr_inv(v: np.ndarray, out: np.ndarray) -> None:
     _i_hat_hat2(v, th2, 0.5, c, out)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _i_hat_hat2(v, th2, a, b, out):
     """out = I + a [v]x + b (v v^T - th2 I)."""
     for r in range(3):
@@ -160,7 +160,7 @@ def _i_hat_hat2(v, th2, a, b, out):
     out[2, 1] += a * v[0]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mm3(A, B, out):
     """out = A B (3x3); out must not alias A or B."""
     for r in range(3):
@@ -168,7 +168,7 @@ def mm3(A, B, out):
             out[r, c] = A[r, 0] * B[0, c] + A[r, 1] * B[1, c] + A[r, 2] * B[2, c]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mtm3(A, B, out):
     """out = A^T B (3x3); out must not alias A or B."""
     for r in range(3):
@@ -179,7 +179,7 @@ def mtm3(A, B, out):
 # ------------------------------------------------------------------------- beam element
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def element_jacobians(pi, Ri, pj, Rj, l0, Jg, Jk, gam, kap, Re, S, V):
     """Discrete Cosserat strains of one element and their Jacobians (3x12 each) w.r.t.
     (dx_i, dth_i, dx_j, dth_j) (Simo-Reissner rod, one-point quadrature):
@@ -235,7 +235,7 @@ def element_jacobians(pi, Ri, pj, Rj, l0, Jg, Jk, gam, kap, Re, S, V):
             Jg[r, 9 + c] = T[r, c] * inv
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def element_terms(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, g, He, nm, mm, want_h, Jg, Jk, gam, kap, Re, S, V):
     """Elastic energy (J) of one element, gradient g (12,) (N, N m) and, if want_h, the material
     (Gauss-Newton) tangent He = l0 (Jg^T Cg Jg + Jk^T Ck Jk) (12x12, symmetric PSD).
@@ -265,7 +265,7 @@ def element_terms(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, g, He, nm, mm, want_h,
     return energy
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _add_geometric_stiffness(nm, Re, Ji, Jj, u, He, G, Sm):
     """Stress (geometric) part of the tangent, from the variation of the frames under the force nm:
     K_geo = -D^T B A + A^T B D + A^T sym(B [u]x) A, with B = [nm]x, A = d phi_e / dq (3x12, rotation
@@ -312,14 +312,14 @@ def _add_geometric_stiffness(nm, Re, Ji, Jj, u, He, G, Sm):
             He[9 + a, 9 + b] += sjj
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _scratch():
     """Scratch arrays of element_terms: Jg, Jk, gam, kap, Re, S, V."""
     return (np.empty((3, 12)), np.empty((3, 12)), np.empty(3), np.empty(3), np.empty((3, 3)),
             np.empty((8, 3, 3)), np.empty((4, 3)))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def element_gradient(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, g, nm, mm):
     """Energy and gradient of one element (allocating convenience wrapper of element_terms)."""
     Jg, Jk, gam, kap, Re, S, V = _scratch()
@@ -328,7 +328,7 @@ def element_gradient(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, g, nm, mm):
                          Jg, Jk, gam, kap, Re, S, V)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def element_gn_hessian(pi, Ri, pj, Rj, l0, Cg, Ck, He):
     """Material tangent of one element (allocating convenience wrapper of element_terms)."""
     Jg, Jk, gam, kap, Re, S, V = _scratch()
@@ -338,7 +338,7 @@ def element_gn_hessian(pi, Ri, pj, Rj, l0, Cg, Ck, He):
                   Jg, Jk, gam, kap, Re, S, V)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _perturbed(pi, Ri, pj, Rj, a, h, qi, Si, qj, Sj):
     qi[:] = pi
     qj[:] = pj
@@ -360,7 +360,7 @@ def _perturbed(pi, Ri, pj, Rj, a, h, qi, Si, qj, Sj):
         mm3(Rj, E, Sj)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def element_fd_hessian(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, He):
     """Full consistent tangent (material + geometric) by central differences of the exact gradient
     along the exponential retraction, symmetrised. Steps 1e-6 l0 and 1e-6 rad (relative error ~1e-9)."""
@@ -388,7 +388,7 @@ def element_fd_hessian(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, He):
             He[b, a] = s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def assemble_beam(p, R, l0, Cg, Ck, gam0, kap0, grad, band, nm_out, mm_out, mode):
     """Assemble the elastic energy, gradient (6n,) and, for mode 1 (Gauss-Newton) or mode 2 (full FD
     tangent), the lower band of the stiffness. grad and band are zeroed here. Returns the energy (J).
@@ -427,7 +427,7 @@ def assemble_beam(p, R, l0, Cg, Ck, gam0, kap0, grad, band, nm_out, mm_out, mode
 # ------------------------------------------------------------------------------ band algebra
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def band_cholesky(band, start):
     """In-place lower Cholesky of the symmetric band matrix restricted to rows/cols >= start.
 
@@ -454,7 +454,7 @@ def band_cholesky(band, start):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def band_solve(L, start, b):
     """Solve (L L^T) x = b in place on b[start:], L from band_cholesky."""
     N = L.shape[0]
@@ -471,7 +471,7 @@ def band_solve(L, start, b):
         b[i] = s / L[i, 0]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def band_matvec(band, x, out):
     """out = A x for the symmetric band matrix A (all rows)."""
     N = band.shape[0]
@@ -484,7 +484,7 @@ def band_matvec(band, x, out):
             out[i - k] += band[i, k] * x[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def update_configuration(p, R, dx, start_node):
     """Apply a DOF increment: p_i += dx_t, R_i <- R_i exp(dx_r) for nodes >= start_node."""
     n = p.shape[0]
@@ -501,7 +501,7 @@ def update_configuration(p, R, dx, start_node):
         R[i, :, :] = T
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rotation_increments(R0, R, out_body, out_world):
     """Per node: body increment log(R0^T R) (rad) and world increment log(R R0^T) (rad)."""
     n = R.shape[0]
@@ -515,7 +515,7 @@ def rotation_increments(R0, R, out_body, out_world):
             out_world[i, a] = R0[i, a, 0] * v[0] + R0[i, a, 1] * v[1] + R0[i, a, 2] * v[2]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def orthonormalize(R):
     """Re-project every frame onto SO(3) through its quaternion (removes round-off drift)."""
     q = np.empty(4)
@@ -524,7 +524,7 @@ def orthonormalize(R):
         quat_to_mat(q, R[i])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sym_to_general(band, gb):
     """Copy the symmetric lower band into a general band gb[i, BW + j - i] = A[i, j] (|i - j| <= BW)."""
     N = band.shape[0]
@@ -537,7 +537,7 @@ def sym_to_general(band, gb):
             gb[i - k, bw + k] = v
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def band_lu(gb, start):
     """In-place LU (no pivoting) of a general band matrix (rows/cols >= start); False on a bad pivot.
 
@@ -558,7 +558,7 @@ def band_lu(gb, start):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def band_lu_solve(gb, start, b):
     """Solve A x = b in place on b[start:] with the factors of band_lu."""
     N = gb.shape[0]

@@ -75,7 +75,7 @@ def tangent_basis(normal: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.
     return t1, t2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _tangent_basis(n, axis, t1, t2):
     for i in range(n.shape[0]):
         x = n[i, 1] * axis[i, 2] - n[i, 2] * axis[i, 1]
@@ -95,7 +95,7 @@ def _tangent_basis(n, axis, t1, t2):
         t2[i, 2] = x * n[i, 1] - y * n[i, 0]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rows(R, i, j, s, e, nrm, r, row):
     """Jacobian row (12,) of the surface-point displacement along e for a contact on element (i, j)."""
     w0 = r * (e[1] * nrm[2] - e[2] * nrm[1])
@@ -108,7 +108,7 @@ def _rows(R, i, j, s, e, nrm, r, row):
         row[9 + k] = s * (R[j, 0, k] * w0 + R[j, 1, k] * w1 + R[j, 2, k] * w2)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _barrier(g, ghat):
     """b(g) = -(g - ghat)^2 ln(g / ghat) for 0 < g < ghat (else 0), and b', b''."""
     if g >= ghat:
@@ -118,7 +118,7 @@ def _barrier(g, ghat):
     return -d * d * lg, -2.0 * d * lg - d * d / g, -2.0 * lg - 4.0 * d / g + d * d / (g * g)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _friction(y, eps):
     """Smoothed Coulomb: potential f0(y), force factor f1(y) and f1'(y) for a slip length y (m)."""
     if y >= eps:
@@ -127,7 +127,7 @@ def _friction(y, eps):
         2.0 / eps - 2.0 * y / (eps * eps)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _surface_displacement(i, j, sc, n, radius, dxw, dthw, dp):
     """Displacement (m) of the catheter surface point -r n of a contact on element (i, j) at s."""
     r0 = (1.0 - sc) * dthw[i, 0] + sc * dthw[j, 0]
@@ -140,7 +140,7 @@ def _surface_displacement(i, j, sc, n, radius, dxw, dthw, dp):
     dp[2] += -radius * (r0 * n[1] - r1 * n[0])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def contact_terms(elem, s, nrm, t1, t2, gap0, off, lam_lag, kap_c, radius, mu, kappa, ghat, eps,
                   R, dxw, dthw, resid, band, assemble, force_out):
     """Contact potential (J); adds the contact forces to the residual and (if assemble) the
@@ -214,7 +214,7 @@ def contact_terms(elem, s, nrm, t1, t2, gap0, off, lam_lag, kap_c, radius, mu, k
     return phi
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def max_feasible_step(elem, s, nrm, gap0, off, radius, dxw, dthw, dq):
     """Largest step fraction (<= 1) along dq keeping every linearised gap positive (the gap is
     linear in the node translations, so this is an exact continuous collision check)."""

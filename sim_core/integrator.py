@@ -47,7 +47,7 @@ class Workspace:
         self.info = np.zeros(4)  # iterations, converged, max |free residual|, penalty rho
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
               dt, alpha, beta, static, hmode, ws_grad, ws_band, ws_kn, ws_dq, ws_tmp,
               ws_nm, ws_mm, dxw, dthb, dthw, resid, first, fresh=False, fresh_energy=0.0):
@@ -86,7 +86,7 @@ def _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, 
     return energy
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _merit_rest(dxw, dthb, v_n, w_n, mass, inertia, f_ext, dt, alpha, beta, static, kn, work_dq, work_out):
     """Non-elastic part of the step potential whose gradient is the residual (J):
     inertia + Rayleigh damping (1/dt^2 + alpha/dt) |dq|_M^2 / 2 - v_n^T M dq / dt + beta/(2 dt) dq^T K_n dq,
@@ -112,7 +112,7 @@ def _merit_rest(dxw, dthb, v_n, w_n, mass, inertia, f_ext, dt, alpha, beta, stat
     return phi + 0.5 * beta / dt * s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _add_inertia_damping(band, kn, mass, inertia, dt, alpha, beta):
     """band += (1/dt^2 + alpha/dt) M + (beta/dt) K_n."""
     n = mass.shape[0]
@@ -126,7 +126,7 @@ def _add_inertia_damping(band, kn, mass, inertia, dt, alpha, beta):
             band[r, c] += beta / dt * kn[r, c]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _factor_sym(band, chol, shift0):
     """Cholesky of band (+ a Levenberg shift grown x10 until positive definite). False if hopeless."""
     N = band.shape[0]
@@ -141,7 +141,7 @@ def _factor_sym(band, chol, shift0):
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _step_size(dq, n, max_rot_step, max_dx_step):
     """Largest translation and rotation of an increment, and the factor capping them."""
     rmax = 0.0
@@ -158,7 +158,7 @@ def _step_size(dq, n, max_rot_step, max_dx_step):
     return xmax, rmax, scale
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
                  dt, alpha, beta, static, hmode,
                  c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_force, radius, mu, kappa_factor, ghat, eps,
@@ -251,7 +251,7 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
     return fres < 1e300
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _line_search(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
                  dt, alpha, beta, static, c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_force,
                  radius, mu, kappa, ghat, eps, phi0, dq, resid, max_backtracks,

@@ -109,8 +109,11 @@ class StepStats:
 @dataclass(frozen=True)
 class _SolverSettings:
     max_iter: int = 10
-    tol_x: float = 1e-9  # m, Newton increment
-    tol_r: float = 1e-7  # rad
+    # a step has converged when Newton's next increment is below these (m, rad); convergence is
+    # quadratic by then, so the state is within ~1e-10 m of the step's solution (tighter tolerances
+    # cost one more iteration, ~16 % of a contact step, and moved the tip by < 0.1 um over 150 mm)
+    tol_x: float = 1e-7  # m, Newton increment
+    tol_r: float = 1e-5  # rad
     max_rot_step: float = 0.5  # rad per iteration
     # m per Newton iteration in a vessel (a trust region): the step's minimiser is then the local one,
     # not a snap to another buckled shape that the line search would accept as an energy decrease
