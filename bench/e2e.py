@@ -10,7 +10,12 @@ carrying that force leaves on the next packet, ≤ 1 ms later at 1 kHz. Figures 
 services' ``ServiceStatus`` at the end of the run; the latency percentiles cover the gateway's last
 ``--e2e-window`` samples (default 500: the steady state at the end of the run, not the start-up).
 
-    .venv/bin/python bench/e2e.py [--duration 30] [--no-fmu] [--e2e-window 500]
+    .venv/bin/python bench/e2e.py [--duration 30] [--no-fmu] [--e2e-window 500] [--hops]
+
+``--hops`` also subscribes to every topic of the chain and reports, per topic, the age of the
+device sample a message descends from when it was published (``stamp_ns - trace_ns``; all stamps
+are CLOCK_MONOTONIC of this host): where along the chain the latency accumulates. The extra
+subscriber is one more consumer of ~5 kHz of messages, so the figures are slightly perturbed.
 """
 from __future__ import annotations
 
@@ -29,6 +34,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from haptic_gateway.build_client import build  # noqa: E402
+import numpy as np  # noqa: E402
+
 from protocol import ServiceStatus, keys  # noqa: E402
 from services.runtime import Subscriber, open_session  # noqa: E402
 
@@ -47,6 +54,20 @@ def wait_for(path: Path, text: str, proc: subprocess.Popen, timeout: float) -> N
         time.sleep(0.1)
 
 
+#: the chain a device sample travels, in order (service/topic)
+HOPS = ("gateway/operator_command", "kinematics/joint_command", "fmu/joint_state", "kinematics/gripper_pose",
+        "physics/contacts", "forces/haptic_force")
+
+
+def hop_ages(msgs: list) -> dict[str, float] | None:
+    """Median / p99 / max of stamp_ns - trace_ns (ms) over messages carrying a trace."""
+    age = np.array([(m.stamp_ns - m.trace_ns) * 1e-6 for m in msgs if m.trace_ns > 0])
+    if age.size == 0:
+        return None
+    return {"n": int(age.size), "median_ms": float(np.median(age)), "p99_ms": float(np.percentile(age, 99)),
+            "max_ms": float(age.max())}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=30.0, help="measured seconds (default 30)")
@@ -54,6 +75,8 @@ def main() -> int:
                     help="latency figures over the gateway's last N samples, i.e. the end of the run "
                          "(default 500; 4096 keeps the whole run, start-up included)")
     ap.add_argument("--no-fmu", action="store_true", help="without the drive-dynamics FMU")
+    ap.add_argument("--hops", action="store_true",
+                    help="also report the device sample's age at every topic of the chain (see above)")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="cathlab-e2e-"))
     binary = build(out_dir=tmp / "client")
@@ -75,17 +98,24 @@ def main() -> int:
         wait_for(err, "all services alive", up, 300)
         session = open_session(connect=[(tmp / "run" / "endpoint").read_text().strip()])
         subs = {name: Subscriber(session, keys.status(sim_id, name), ServiceStatus) for name in ("gateway", "physics")}
+        hops = {}
+        if args.hops:
+            hops = {h: Subscriber(session, keys.topic(sim_id, *h.split("/")), keys.TOPIC_TYPES[h], keep=200_000)
+                    for h in HOPS if not (args.no_fmu and h.startswith("fmu/"))}
         client = subprocess.Popen([str(binary), "--port", str(port), "--rate", "1000"], stdout=subprocess.DEVNULL,
                                   stderr=subprocess.DEVNULL,
                                   env={**os.environ, "CATHLAB_MOCK_HD_TRAJECTORY": str(traj),
                                        "CATHLAB_MOCK_HD_FORCE_LOG": str(tmp / "forces.csv")})
         time.sleep(3.0)  # let the stack settle on the packet stream before measuring
         subs["physics"].drain()
+        for sub in hops.values():
+            sub.drain()
         t_end = time.monotonic() + args.duration
         while time.monotonic() < t_end:
             time.sleep(0.2)
         physics = [m for m in subs["physics"].drain() if m.state == "running"]
         gateway = subs["gateway"].latest
+        hop_figures = {h: hop_ages(sub.drain()) for h, sub in hops.items()}
         session.close()
     finally:
         if client is not None:
@@ -107,6 +137,8 @@ def main() -> int:
         "physics_step_ms_median": step_ms[len(step_ms) // 2] if step_ms else None,
         "targets": {"e2e_latency_ms_p99": 5.0, "physics_real_time_factor": 1.0},
     }
+    if args.hops:
+        result["sample_age_at_publication"] = hop_figures
     print(json.dumps(result))
     return 0
 

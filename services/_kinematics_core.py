@@ -55,6 +55,8 @@ class KinematicsCore:
         q_actual: last joint state given by the drive (FMU) or, without feedback, q.
         X_W_target: target gripper pose.
         last: clipping of the last solve.
+        settled: the last solve reached the target and the target has not moved since: the next
+            solve would return the same joints, so `solve` skips the IK (a held stylus costs nothing).
     """
 
     def __init__(self, robot: CatheterRobot, dt: float, ik_params: IKParams = TRACKING_IK) -> None:
@@ -68,6 +70,7 @@ class KinematicsCore:
         self.X_W_target = robot.fk(self.q)
         self.last = Clip()
         self.last_result: IKResult | None = None
+        self.settled = False
 
     def reset(self) -> None:
         """Back to the home configuration, zero velocity, target = home gripper pose."""
@@ -77,11 +80,15 @@ class KinematicsCore:
         self.X_W_target = self.robot.fk(self.q)
         self.last = Clip()
         self.last_result = None
+        self.settled = False
 
     def apply_increment(self, dp_W: np.ndarray, drot_W: np.ndarray) -> bool:
         """Add an operator increment (m, rad rotation vector) to the target; False if not finite."""
         if not (np.all(np.isfinite(dp_W)) and np.all(np.isfinite(drot_W))):
             return False
+        if not (np.any(dp_W) or np.any(drot_W)):
+            return True  # a zero increment (clutch held, stylus still) leaves the target as it is
+        self.settled = False
         self.X_W_target = pin.SE3(pin.exp3(np.asarray(drot_W, float)) @ self.X_W_target.rotation,
                                   self.X_W_target.translation + dp_W)
         return True
@@ -91,7 +98,11 @@ class KinematicsCore:
         return self.apply_increment(msg.dp_W.numpy(), msg.drot_W.numpy())
 
     def solve(self) -> IKResult:
-        """One tick: IK from the last commanded joints towards the target, velocity-limited."""
+        """One tick: IK from the last commanded joints towards the target, velocity-limited.
+        When `settled`, the joints stay and the velocity is zero (the last result is returned)."""
+        if self.settled and self.last_result is not None:
+            self.dq[:] = 0.0
+            return self.last_result
         res = self.robot.ik(self.X_W_target, self.q, self.dt, params=self.ik_params)
         np.subtract(res.q, self.q, out=self.dq)
         self.dq /= self.dt
@@ -100,6 +111,7 @@ class KinematicsCore:
             self.X_W_target = self.robot.fk(self.q)  # anti-windup
         self.last = Clip(not res.converged, res.clip_reason)
         self.last_result = res
+        self.settled = bool(res.converged)
         return res
 
     def set_actual(self, msg: JointState) -> None:

@@ -102,11 +102,17 @@ class Subscriber(Generic[M]):
     With a ``callback`` it is called (on a Zenoh thread) with each decoded message; its
     exceptions are logged and counted, never propagated. Without one, messages are kept
     in a bounded queue and `wait` returns them (handy in tests and tools).
+
+    ``polled=N``: samples wait in a Zenoh ring channel of N (the oldest dropped when it is full)
+    and `poll` runs the callback on them in the caller's thread. A 1 kHz
+    service that polls in its own loop then has no second Python thread contending with it
+    for the GIL: with callbacks on a loaded 2-core machine, each sample waited for a GIL
+    hand-over and the samples queued up by tens to hundreds of milliseconds.
     """
 
     def __init__(self, session: zenoh.Session, key: str, type_: type[M],
                  callback: Callable[[M], None] | None = None, *, logger: logging.Logger | None = None,
-                 keep: int = 1000) -> None:
+                 keep: int = 1000, polled: int = 0) -> None:
         self.key, self.type, self.callback = key, type_, callback
         self.received = 0
         self.bad_messages = 0
@@ -118,7 +124,28 @@ class Subscriber(Generic[M]):
         self._log_err = _RateLimitedLog(logger or _LOG)
         self._closed = False
         self._decode = make_decoder(type_)
-        self._sub = session.declare_subscriber(key, self._on_sample)
+        self.polled = int(polled)
+        if self.polled:
+            if callback is None:
+                raise ValueError(f"subscriber {key}: polled=N needs a callback (poll runs it)")
+            self._sub = session.declare_subscriber(key, zenoh.handlers.RingChannel(self.polled))
+        else:
+            self._sub = session.declare_subscriber(key, self._on_sample)
+
+    def poll(self) -> int:
+        """Polled subscribers: decode every waiting sample and run the callback on it, in order,
+        in this thread. Returns the number of samples taken (0 after `close`)."""
+        n = 0
+        while not self._closed:
+            try:
+                sample = self._sub.try_recv()
+            except zenoh.ZError:  # undeclared under us (shutdown)
+                break
+            if sample is None:
+                break
+            self._on_sample(sample)
+            n += 1
+        return n
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         if self._closed:

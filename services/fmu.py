@@ -67,7 +67,8 @@ class FmuParticipant(Service):
             types.setdefault(self.map.output.template, self.map.output.type)
         for key in self.map.input_keys:
             service, topic = key.split("/")
-            self.subscribe(service, topic, types[key], self._callback(key), qos="realtime")
+            self.subscribe(service, topic, types[key], self._callback(key), qos="realtime",
+                           polled=self.clock == "realtime")  # realtime: taken in the tick's thread
         self.log.info("FMU %s (FMI %s) as %r, %s clock, inputs from %s, output %s/%s",
                       self.runner.info.path, self.runner.info.fmi_version, self.map.name, self.clock,
                       ", ".join(self.map.input_keys), self.map.name, self.map.topic)
@@ -113,6 +114,7 @@ class FmuParticipant(Service):
 
     # -- work ------------------------------------------------------------------------
     def _tick(self, h: float) -> None:
+        self.poll_inputs()
         if self._failed.is_set():
             return
         t0 = time.perf_counter()

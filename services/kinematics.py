@@ -93,9 +93,12 @@ class KinematicsService(Service):
                       self.robot.name, self.robot.nq, np.round(X_W_home.translation, 6).tolist(), how, dt)
         self.pub_joints = self.publisher("joint_command", JointState, qos="realtime")
         self.pub_pose = self.publisher("gripper_pose", GripperPose, qos="realtime")
-        self.subscribe("gateway", "operator_command", OperatorCommand, self.on_command, qos="realtime")
+        # realtime: the inputs are taken in the tick's thread (see Service.poll_inputs)
+        polled = self.clock == "realtime"
+        self.subscribe("gateway", "operator_command", OperatorCommand, self.on_command, qos="realtime",
+                       polled=polled)
         if self.feedback == "fmu":
-            self.subscribe("fmu", "joint_state", JointState, self.on_joint_state, qos="realtime")
+            self.subscribe("fmu", "joint_state", JointState, self.on_joint_state, qos="realtime", polled=polled)
         self.subscribe("viewer", "control", SimControl, self.on_control, qos="control")
         with self._lock:
             self.pub_joints.put(self.core.joint_command(step=0, sim_time=0.0))
@@ -160,12 +163,14 @@ class KinematicsService(Service):
     # -- work ------------------------------------------------------------------------
     def _solve_and_publish(self, step: int, sim_time: float) -> None:
         """One IK tick from the current target; publish the command (and the pose without feedback)."""
+        skipped = self.core.settled
         t0 = time.perf_counter()
         res = self.core.solve()
-        self._ik_us.append((time.perf_counter() - t0) * 1e6)
-        self._ik_iters.append(res.iterations)
-        self._solves += 1
-        self._clipped += int(not res.converged)
+        if not skipped:  # the IK figures are those of solves that ran
+            self._ik_us.append((time.perf_counter() - t0) * 1e6)
+            self._ik_iters.append(res.iterations)
+            self._solves += 1
+            self._clipped += int(not res.converged)
         if self.feedback == "fmu" and self.clock == "lockstep":
             self._clips[step] = self.core.last
         self.pub_joints.put(self._traced(self.core.joint_command(step, sim_time)))
@@ -193,6 +198,7 @@ class KinematicsService(Service):
             self.pub_pose.put(self.core.gripper_pose(self.core.q_actual, step, sim_time))
 
     def _tick(self) -> None:
+        self.poll_inputs()
         with self._lock:
             self._solve_and_publish(self._step, self._sim_time)
             if self.feedback == "fmu":

@@ -69,7 +69,9 @@ class PhysicsService(Service):
         self.pub_contacts = self.publisher("contacts", ContactForces, qos="realtime")
         self.pub_wrench = self.publisher("base_wrench", BaseWrench, qos="realtime")
         self.pub_tick = self.publisher("tick", StepTick, qos="realtime")
-        self.subscribe("kinematics", "gripper_pose", GripperPose, self._on_pose, qos="realtime")
+        # realtime: the poses are taken in the stepping thread, before each step (Service.poll_inputs)
+        self.subscribe("kinematics", "gripper_pose", GripperPose, self._on_pose, qos="realtime",
+                       polled=self.clock == "realtime")
         self.subscribe("viewer", "control", SimControl, self._on_control)
         self._state_every = max(1, round(1.0 / (self.state_rate_hz * self.dt)))
 
@@ -231,6 +233,7 @@ class PhysicsService(Service):
         sim_t0 = float(self.sim.time)
         window: deque[tuple[float, float]] = deque(maxlen=2000)
         while not self.stop_event.is_set():
+            self.poll_inputs()
             with self._lock:
                 self._maybe_reset()
                 paused, pose = self._paused, self._pose

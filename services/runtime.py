@@ -52,6 +52,8 @@ __all__ = [
 
 M = TypeVar("M", bound=Message)
 STATUS_PERIOD_S = 1.0
+#: samples a polled subscriber keeps between two polls (4 s of a 1 kHz stream)
+POLL_RING = 4096
 JOIN_TIMEOUT_S = 0.5
 #: after SIGINT/SIGTERM, a service that has not finished stopping by then exits hard (code 1)
 STOP_DEADLINE_S = 1.8
@@ -149,8 +151,9 @@ class Service:
         return pub
 
     def subscribe(self, service: str, topic: str, type_: type[M], callback: Callable[[M], None],
-                  qos: str = "data") -> Subscriber[M]:
-        """Subscribe to ``cathlab/<sim_id>/<service>/<topic>``; ``callback`` runs on a Zenoh thread.
+                  qos: str = "data", polled: bool = False) -> Subscriber[M]:
+        """Subscribe to ``cathlab/<sim_id>/<service>/<topic>``; ``callback`` runs on a Zenoh thread,
+        or, ``polled``, in the thread calling `poll_inputs` (a ring of `POLL_RING` samples waits).
 
         Bad payloads are logged (≤ 1/s), counted in the status and dropped; callback
         exceptions are logged and counted. ``qos`` documents the expected preset (Zenoh
@@ -161,9 +164,14 @@ class Service:
         """
         qos_kwargs(qos)  # validate the name
         sub = Subscriber(self._require_session(), keys.topic(self.sim_id, service, topic), type_, callback,
-                         logger=self.log)
+                         logger=self.log, polled=POLL_RING if polled else 0)
         self._subscribers.append(sub)
         return sub
+
+    def poll_inputs(self) -> int:
+        """Run the callbacks of every polled subscriber on its waiting samples (in this thread);
+        returns how many were taken. Call it from the service's loop, before the work of a tick."""
+        return sum(sub.poll() for sub in self._subscribers if sub.polled)
 
     def _require_session(self) -> zenoh.Session:
         if self.session is None:

@@ -422,7 +422,7 @@ def _to_world(R, t, x, y, z, is_point):
     return wx, wy, wz
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def query_points(p_W, R, t, tri, plane, nfeat, rim, open_c, open_n, origin, h, ncell, nb, block_of,
                  cell_start, cand, pad, sd, closest, normal):
     """Point queries; inputs and outputs in the world frame (pose R, t of the mesh frame)."""
@@ -483,7 +483,7 @@ def _next_t(T, F, D, n, sx, sy, sz, L2, best):
     return tb if jb >= 0 else -1.0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def query_capsules(a_W, b_W, radius, R, t, tri, plane, nfeat, rim, open_c, open_n, origin, h, ncell,
                    nb, block_of, cell_start, cand, pad, max_step, refine_below, clearance, tpar, point,
                    normal):

@@ -158,7 +158,7 @@ def _step_size(dq, n, max_rot_step, max_dx_step):
     return xmax, rmax, scale
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
                  dt, alpha, beta, static, hmode,
                  c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_force, radius, mu, kappa_factor, ghat, eps,

@@ -34,6 +34,25 @@ def test_small_increment_tracked_in_one_tick(core: KinematicsCore) -> None:
     np.testing.assert_allclose(core.dq[core.robot.joint_index("insertion")], 0.1, rtol=1e-2)  # m/s
 
 
+def test_settled_target_skips_the_ik_and_holds_the_joints(core: KinematicsCore) -> None:
+    core.apply_increment(np.array([1e-4, 0.0, 0.0]), np.zeros(3))
+    assert core.solve().converged and core.settled
+    q = core.q.copy()
+    calls = []
+    real_ik = core.robot.ik
+    core.robot.ik = lambda *a, **k: calls.append(1) or real_ik(*a, **k)  # type: ignore[method-assign]
+    core.apply_increment(np.zeros(3), np.zeros(3))  # a held stylus: zero increments
+    for _ in range(5):
+        core.solve()
+    assert calls == [] and np.array_equal(core.q, q) and not np.any(core.dq)
+    # the skipped solves answer what a solve would: the joints already reach the target
+    np.testing.assert_allclose(real_ik(core.X_W_target, q, core.dt, params=core.ik_params).q, q, atol=1e-12)
+    core.apply_increment(np.array([1e-4, 0.0, 0.0]), np.zeros(3))  # a motion solves again
+    core.solve()
+    assert calls == [1]
+    assert core.robot.fk(core.q).translation[0] == pytest.approx(core.X_W_target.translation[0], abs=1e-8)
+
+
 def test_velocity_limited_target_is_kept_and_reached_later(core: KinematicsCore) -> None:
     core.apply_increment(np.array([5e-3, 0.0, 0.0]), np.zeros(3))  # 5 mm at 0.15 m/s: >= 34 ticks
     target = core.X_W_target

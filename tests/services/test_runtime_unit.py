@@ -185,6 +185,44 @@ def test_callback_exceptions_are_counted(session, sim_id):
     assert sub.callback_errors == 1 and sub.received == 2
 
 
+def _poll_until(sub: Subscriber, seen: list, last_step: int, timeout: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not (seen and seen[-1][0] == last_step):
+        sub.poll()
+        assert time.monotonic() < deadline, f"step {last_step} never arrived (got {seen[-3:]})"
+
+
+def test_polled_subscriber_runs_callbacks_in_the_polling_thread_in_order(session, sim_id):
+    key = keys.topic(sim_id, "t", "polled")
+    seen: list[tuple[int, int]] = []
+    sub = Subscriber(session, key, StepTick, lambda m: seen.append((m.step, threading.get_ident())), polled=64)
+    pub = Publisher(session, key, StepTick, qos="realtime")
+    for k in range(10):
+        pub.put(StepTick(step=k))
+    session.put(key, b"\xc1")  # a bad payload among them: counted and dropped, as with callbacks
+    pub.put(StepTick(step=10))
+    _poll_until(sub, seen, 10)
+    assert [k for k, _ in seen] == list(range(11))
+    assert {t for _, t in seen} == {threading.get_ident()}  # no Zenoh thread ran the callback
+    assert sub.received == 11 and sub.bad_messages == 1
+    sub.close()
+    assert sub.poll() == 0
+
+
+def test_polled_subscriber_keeps_the_newest_samples_when_its_ring_is_full(session, sim_id):
+    key = keys.topic(sim_id, "t", "ring")
+    seen: list[tuple[int, int]] = []
+    sub = Subscriber(session, key, StepTick, lambda m: seen.append((m.step, 0)), polled=8)
+    pub = Publisher(session, key, StepTick, qos="realtime")
+    for k in range(50):
+        pub.put(StepTick(step=k))
+    _poll_until(sub, seen, 49)
+    steps = [k for k, _ in seen]
+    assert steps == sorted(steps) and len(steps) <= 8 + 1 and steps[-1] == 49
+    with pytest.raises(ValueError, match="needs a callback"):
+        Subscriber(session, key, StepTick, polled=8)
+
+
 # --- Service lifecycle in a thread ---------------------------------------------------------------
 class _Forces(Service):
     """Publishes forces/haptic_force (HapticForce) at 100 Hz; subscribes viewer/control (SimControl)."""
