@@ -180,16 +180,20 @@ def mtm3(A, B, out):
 
 
 @njit(cache=True, error_model="numpy")
-def element_jacobians(pi, Ri, pj, Rj, l0, Jg, Jk, gam, kap, Re, S, V):
-    """Discrete Cosserat strains of one element and their Jacobians (3x12 each) w.r.t.
+def element_strains(pi, Ri, pj, Rj, l0, gam, kap, Re, S, V):
+    """Discrete Cosserat strains of one element and the pieces of their Jacobians w.r.t.
     (dx_i, dth_i, dx_j, dth_j) (Simo-Reissner rod, one-point quadrature):
 
     psi = log(Ri^T Rj), kappa = psi / l0, Re = Ri exp(psi / 2), gamma = Re^T (pj - pi) / l0 - e1;
     d psi = Jr^-1(psi) dth_j - Jr^-1(psi)^T dth_i;  d phi_e = exp(-psi/2) dth_i + Jr(psi/2) d psi / 2;
     d gamma = [Re^T (dx_j - dx_i) + [u]_x d phi_e] / l0 with u = Re^T (pj - pi).
-    S (8,3,3), V (4,3): scratch.
+
+    So d gamma = [-Re^T, Bi, Re^T, Bj] / l0 and d kappa = [0, -Jri^T, 0, Jri] / l0 with
+    Bi = [u]x Ji, Bj = [u]x Jj, Ji = d phi_e / d th_i = H^T - Jrh Jri^T / 2, Jj = Jrh Jri / 2.
+    Leaves in the scratch S (10,3,3): S[2] = Jri, S[5] = Ji, S[6] = Jj, S[8] = Bi, S[9] = Bj (S[0],
+    S[1], S[3], S[4], S[7] are work space); V (4,3): V[2] = u.
     """
-    Q, H, Jri, Jrh, U, Ji, Jj, T = S[0], S[1], S[2], S[3], S[4], S[5], S[6], S[7]
+    Q, H, Jri, Jrh, U, Ji, Jj = S[0], S[1], S[2], S[3], S[4], S[5], S[6]
     psi, half, u = V[0], V[1], V[2]
     mtm3(Ri, Rj, Q)
     so3_log(Q, psi)
@@ -208,7 +212,6 @@ def element_jacobians(pi, Ri, pj, Rj, l0, Jg, Jk, gam, kap, Re, S, V):
     so3_jr_inv(psi, Jri)
     so3_jr(half, Jrh)
     hat(u, U)
-    # Ji = H^T - Jrh Jri^T / 2 ;  Jj = Jrh Jri / 2
     for r in range(3):
         for c in range(3):
             sij = 0.0
@@ -218,50 +221,74 @@ def element_jacobians(pi, Ri, pj, Rj, l0, Jg, Jk, gam, kap, Re, S, V):
                 sjj += Jrh[r, k] * Jri[k, c]
             Ji[r, c] = H[c, r] - 0.5 * sij
             Jj[r, c] = 0.5 * sjj
-    inv = 1.0 / l0
-    mm3(U, Ji, T)
-    for r in range(3):
-        for c in range(3):
-            Jg[r, c] = -Re[c, r] * inv
-            Jg[r, 3 + c] = T[r, c] * inv
-            Jg[r, 6 + c] = Re[c, r] * inv
-            Jk[r, c] = 0.0
-            Jk[r, 3 + c] = -Jri[c, r] * inv
-            Jk[r, 6 + c] = 0.0
-            Jk[r, 9 + c] = Jri[r, c] * inv
-    mm3(U, Jj, T)
-    for r in range(3):
-        for c in range(3):
-            Jg[r, 9 + c] = T[r, c] * inv
+    mm3(U, Ji, S[8])
+    mm3(U, Jj, S[9])
 
 
 @njit(cache=True, error_model="numpy")
-def element_terms(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, g, He, nm, mm, want_h, Jg, Jk, gam, kap, Re, S, V):
-    """Elastic energy (J) of one element, gradient g (12,) (N, N m) and, if want_h, the material
-    (Gauss-Newton) tangent He = l0 (Jg^T Cg Jg + Jk^T Ck Jk) (12x12, symmetric PSD).
+def element_terms(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, g, He, nm, mm, want_h, gam, kap, Re, S, V):
+    """Elastic energy (J) of one element, gradient g (12,) (N, N m) and, if want_h, the tangent
+    He (12x12, symmetric): the material (Gauss-Newton) part l0 (Jg^T Cg Jg + Jk^T Ck Jk) plus the
+    geometric part of `_add_geometric_stiffness`.
 
     E_e = l0/2 [(gamma - gamma0)^T Cg (gamma - gamma0) + (kappa - kappa0)^T Ck (kappa - kappa0)];
     nm = Cg (gamma - gamma0) (axial, shear forces, N), mm = Ck (kappa - kappa0) (torsion, bending
-    moments, N m), both in the mid-element material frame.
+    moments, N m), both in the mid-element material frame. With the Jacobian blocks of
+    `element_strains` (Cg, Ck diagonal), g = (-Re nm, Ji^T w - Jri mm, Re nm, Jj^T w + Jri^T mm),
+    w = nm x u, and the material tangent is assembled block by block (3x3 products, no zero columns).
     """
-    element_jacobians(pi, Ri, pj, Rj, l0, Jg, Jk, gam, kap, Re, S, V)
+    element_strains(pi, Ri, pj, Rj, l0, gam, kap, Re, S, V)
+    Jri, Ji, Jj, Bi, Bj, u = S[2], S[5], S[6], S[8], S[9], V[2]
     energy = 0.0
     for k in range(3):
         nm[k] = Cg[k] * (gam[k] - gam0[k])
         mm[k] = Ck[k] * (kap[k] - kap0[k])
         energy += 0.5 * l0 * (nm[k] * (gam[k] - gam0[k]) + mm[k] * (kap[k] - kap0[k]))
-    for a in range(12):
-        g[a] = l0 * (Jg[0, a] * nm[0] + Jg[1, a] * nm[1] + Jg[2, a] * nm[2]
-                     + Jk[0, a] * mm[0] + Jk[1, a] * mm[1] + Jk[2, a] * mm[2])
+    w0 = nm[1] * u[2] - nm[2] * u[1]
+    w1 = nm[2] * u[0] - nm[0] * u[2]
+    w2 = nm[0] * u[1] - nm[1] * u[0]
+    for a in range(3):
+        f = Re[a, 0] * nm[0] + Re[a, 1] * nm[1] + Re[a, 2] * nm[2]
+        g[a] = -f
+        g[6 + a] = f
+        g[3 + a] = (Ji[0, a] * w0 + Ji[1, a] * w1 + Ji[2, a] * w2
+                    - (Jri[a, 0] * mm[0] + Jri[a, 1] * mm[1] + Jri[a, 2] * mm[2]))
+        g[9 + a] = (Jj[0, a] * w0 + Jj[1, a] * w1 + Jj[2, a] * w2
+                    + Jri[0, a] * mm[0] + Jri[1, a] * mm[1] + Jri[2, a] * mm[2])
     if want_h:
-        for a in range(12):
-            for b in range(a + 1):
-                v = l0 * (Jg[0, a] * Cg[0] * Jg[0, b] + Jg[1, a] * Cg[1] * Jg[1, b]
-                          + Jg[2, a] * Cg[2] * Jg[2, b] + Jk[0, a] * Ck[0] * Jk[0, b]
-                          + Jk[1, a] * Ck[1] * Jk[1, b] + Jk[2, a] * Ck[2] * Jk[2, b])
-                He[a, b] = v
-                He[b, a] = v
-        _add_geometric_stiffness(nm, Re, S[5], S[6], V[2], He, S[7], S[4])
+        inv = 1.0 / l0
+        for r in range(3):
+            for c in range(3):
+                # G = Re Cg Re^T / l0; Pi = Re Cg Bi / l0; Pj = Re Cg Bj / l0
+                gv = inv * (Re[r, 0] * Cg[0] * Re[c, 0] + Re[r, 1] * Cg[1] * Re[c, 1] + Re[r, 2] * Cg[2] * Re[c, 2])
+                pv = inv * (Re[r, 0] * Cg[0] * Bi[0, c] + Re[r, 1] * Cg[1] * Bi[1, c] + Re[r, 2] * Cg[2] * Bi[2, c])
+                qv = inv * (Re[r, 0] * Cg[0] * Bj[0, c] + Re[r, 1] * Cg[1] * Bj[1, c] + Re[r, 2] * Cg[2] * Bj[2, c])
+                He[r, c] = gv
+                He[6 + r, 6 + c] = gv
+                He[6 + r, c] = -gv
+                He[r, 6 + c] = -gv
+                He[r, 3 + c] = -pv
+                He[3 + c, r] = -pv
+                He[6 + r, 3 + c] = pv
+                He[3 + c, 6 + r] = pv
+                He[r, 9 + c] = -qv
+                He[9 + c, r] = -qv
+                He[6 + r, 9 + c] = qv
+                He[9 + c, 6 + r] = qv
+                # rotation blocks: (Bi^T Cg Bi + Jri Ck Jri^T) / l0, (Bj^T Cg Bj + Jri^T Ck Jri) / l0,
+                # (tj, ti): (Bj^T Cg Bi - Jri^T Ck Jri^T) / l0
+                sii = 0.0
+                sjj = 0.0
+                sji = 0.0
+                for k in range(3):
+                    sii += Bi[k, r] * Cg[k] * Bi[k, c] + Jri[r, k] * Ck[k] * Jri[c, k]
+                    sjj += Bj[k, r] * Cg[k] * Bj[k, c] + Jri[k, r] * Ck[k] * Jri[k, c]
+                    sji += Bj[k, r] * Cg[k] * Bi[k, c] - Jri[k, r] * Ck[k] * Jri[c, k]
+                He[3 + r, 3 + c] = inv * sii
+                He[9 + r, 9 + c] = inv * sjj
+                He[9 + r, 3 + c] = inv * sji
+                He[3 + c, 9 + r] = inv * sji
+        _add_geometric_stiffness(nm, Re, Ji, Jj, u, He, S[7], S[4])
     return energy
 
 
@@ -314,28 +341,27 @@ def _add_geometric_stiffness(nm, Re, Ji, Jj, u, He, G, Sm):
 
 @njit(cache=True, error_model="numpy")
 def _scratch():
-    """Scratch arrays of element_terms: Jg, Jk, gam, kap, Re, S, V."""
-    return (np.empty((3, 12)), np.empty((3, 12)), np.empty(3), np.empty(3), np.empty((3, 3)),
-            np.empty((8, 3, 3)), np.empty((4, 3)))
+    """Scratch arrays of element_terms: gam, kap, Re, S, V."""
+    return np.empty(3), np.empty(3), np.empty((3, 3)), np.empty((10, 3, 3)), np.empty((4, 3))
 
 
 @njit(cache=True, error_model="numpy")
 def element_gradient(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, g, nm, mm):
     """Energy and gradient of one element (allocating convenience wrapper of element_terms)."""
-    Jg, Jk, gam, kap, Re, S, V = _scratch()
+    gam, kap, Re, S, V = _scratch()
     He = np.empty((12, 12))
     return element_terms(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, g, He, nm, mm, False,
-                         Jg, Jk, gam, kap, Re, S, V)
+                         gam, kap, Re, S, V)
 
 
 @njit(cache=True, error_model="numpy")
 def element_gn_hessian(pi, Ri, pj, Rj, l0, Cg, Ck, He):
     """Material tangent of one element (allocating convenience wrapper of element_terms)."""
-    Jg, Jk, gam, kap, Re, S, V = _scratch()
+    gam, kap, Re, S, V = _scratch()
     g = np.empty(12)
     z = np.zeros(3)
     element_terms(pi, Ri, pj, Rj, l0, Cg, Ck, z, z, g, He, np.empty(3), np.empty(3), True,
-                  Jg, Jk, gam, kap, Re, S, V)
+                  gam, kap, Re, S, V)
 
 
 @njit(cache=True, error_model="numpy")
@@ -368,7 +394,7 @@ def element_fd_hessian(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, He):
     gm = np.empty(12)
     nm = np.empty(3)
     mm = np.empty(3)
-    Jg, Jk, gam, kap, Re, S, V = _scratch()
+    gam, kap, Re, S, V = _scratch()
     qi = np.empty(3)
     qj = np.empty(3)
     Si = np.empty((3, 3))
@@ -376,9 +402,9 @@ def element_fd_hessian(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, He):
     for b in range(12):
         h = 1e-6 * l0 if (b < 3 or 6 <= b < 9) else 1e-6
         _perturbed(pi, Ri, pj, Rj, b, h, qi, Si, qj, Sj)
-        element_terms(qi, Si, qj, Sj, l0, Cg, Ck, gam0, kap0, gp, He, nm, mm, False, Jg, Jk, gam, kap, Re, S, V)
+        element_terms(qi, Si, qj, Sj, l0, Cg, Ck, gam0, kap0, gp, He, nm, mm, False, gam, kap, Re, S, V)
         _perturbed(pi, Ri, pj, Rj, b, -h, qi, Si, qj, Sj)
-        element_terms(qi, Si, qj, Sj, l0, Cg, Ck, gam0, kap0, gm, He, nm, mm, False, Jg, Jk, gam, kap, Re, S, V)
+        element_terms(qi, Si, qj, Sj, l0, Cg, Ck, gam0, kap0, gm, He, nm, mm, False, gam, kap, Re, S, V)
         for a in range(12):
             He[a, b] = (gp[a] - gm[a]) / (2.0 * h)
     for a in range(12):
@@ -404,11 +430,11 @@ def assemble_beam(p, R, l0, Cg, Ck, gam0, kap0, grad, band, nm_out, mm_out, mode
     He = np.empty((12, 12))
     nm = np.empty(3)
     mm = np.empty(3)
-    Jg, Jk, gam, kap, Re, S, V = _scratch()
+    gam, kap, Re, S, V = _scratch()
     energy = 0.0
     for e in range(n - 1):
         energy += element_terms(p[e], R[e], p[e + 1], R[e + 1], l0, Cg, Ck, gam0[e], kap0[e], g, He, nm, mm,
-                                mode == 1, Jg, Jk, gam, kap, Re, S, V)
+                                mode == 1, gam, kap, Re, S, V)
         o = 6 * e
         for a in range(12):
             grad[o + a] += g[a]
