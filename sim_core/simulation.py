@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 
 from sim_core import _kernels as K
+from sim_core import _kernels_detect as DK
 from sim_core.beam import BeamModel, BeamState, rest_configuration
-from sim_core.analytic_vessels import CapsuleQuery
-from sim_core.contact import ContactSet, tangent_basis
+from sim_core.contact import ContactSet
 from sim_core.vessel import vessel_from_scene
 from sim_core.integrator import Workspace, solve_newton
 from sim_core.params import CatheterParams
@@ -46,6 +46,7 @@ INTRODUCER_CLEARANCE_M = 2.0e-3
 # plane pinned (at most MAX_PLANE_RETRIES times)
 PENETRATION_RETRY_M = 1.0e-5
 MAX_PLANE_RETRIES = 3
+_NO_PLANES = (np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64))
 
 
 class SimulationDiverged(RuntimeError):
@@ -223,6 +224,9 @@ class Simulation:
         self._pinned: tuple[np.ndarray, ...] | None = None  # planes of a retried step
         self.detection_skin = True  # False: query every row every step (same results, slower)
         self._home = self._home_pose()
+        if vessel is not None:  # the inlet plane of the behind-the-inlet tests (as the vessel gives it)
+            self._inlet_p = np.ascontiguousarray(vessel.insertion_point, dtype=float)
+            self._inlet_d = np.ascontiguousarray(vessel.insertion_direction, dtype=float)
         from sim_core.analytic_vessels import AnalyticTube
 
         use_sheath = introducer if introducer is not None else not isinstance(vessel, AnalyticTube)
@@ -598,18 +602,21 @@ class Simulation:
         back = 2.0 * self.params.length + 0.1
         return StraightSheath(r_in, back + 2.0 * self.model.radius, start=p_in - back * d, direction=d)
 
-    def _behind_inlet(self, x: np.ndarray) -> np.ndarray:
-        """Points (k,3) m less than two radii past the inlet plane (where a mesh's open end is
-        ill-defined and the introducer sheath answers instead)."""
-        d = np.asarray(self.vessel.insertion_direction, float)
-        return (x - np.asarray(self.vessel.insertion_point, float)) @ d < 2.0 * self.model.radius
+    def _behind_inlet(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Rows (capsules a-b) whose midpoint is less than two radii past the inlet plane (where a
+        mesh's open end is ill-defined and the introducer sheath answers instead)."""
+        out = np.empty(a.shape[0], np.bool_)
+        DK.behind_inlet(a, b, self._inlet_p, self._inlet_d, 2.0 * self.model.radius, out)
+        return out
 
     def _query(self, a: np.ndarray, b: np.ndarray, behind: np.ndarray | None = None) -> Any:
         """Capsule query: the vessel past the inlet, the introducer sheath behind it (and up to two
         radii past it, where a mesh's open end is ill-defined); ``behind``: `_behind_inlet` of the
-        capsules' midpoints, if already known."""
-        behind = self._behind_inlet(0.5 * (a + b)) if behind is None else behind
-        if self._introducer is None or not behind.any():
+        capsules, if already known."""
+        if self._introducer is None:
+            return self.vessel.query_capsules(a, b, self.model.radius)
+        behind = self._behind_inlet(a, b) if behind is None else behind
+        if not behind.any():
             return self.vessel.query_capsules(a, b, self.model.radius)
         out = self._introducer.query_capsules(a, b, self.model.radius)
         if behind.all():
@@ -627,8 +634,10 @@ class Simulation:
         farther is redone in sub-steps), so a row left out cannot reach the wall within the step."""
         return min(self.contact_distance, 2.0 * MAX_STEP_MOTION_M)
 
-    def _query_rows(self, a: np.ndarray, b: np.ndarray, row_e: np.ndarray, full: bool) -> Any:
-        """`_query` for the detection rows, skipping those provably clear (a Verlet skin).
+    def _query_rows(self, a: np.ndarray, b: np.ndarray, row_e: np.ndarray,
+                    full: bool) -> tuple[np.ndarray, ...]:
+        """`_query` for the detection rows, skipping those provably clear (a Verlet skin): returns
+        (clearance, t, point, normal) of every row.
 
         The clearance is 1-Lipschitz in the capsule's end points, and a row's end points move no
         farther than the larger displacement of its element's two nodes. A row whose last queried
@@ -638,31 +647,27 @@ class Simulation:
         (`full`: every element tested, as with an introducer); otherwise every row is queried.
         """
         if not full:
-            return self._query(a, b)
+            q = self._query(a, b)
+            return (np.asarray(q.clearance, float), np.asarray(q.t, float), np.asarray(q.point, float),
+                    np.asarray(q.normal, float))
         p = self.state.p
-        behind = self._behind_inlet(0.5 * (a + b))
+        behind = self._behind_inlet(a, b)
         sk = self._skin
         if sk is None or sk["clear"].shape[0] != a.shape[0]:
             n = a.shape[0]
             sk = self._skin = {"clear": np.full(n, -np.inf), "t": np.zeros(n), "point": np.zeros((n, 3)),
                                "normal": np.zeros((n, 3)), "acc": np.zeros(n), "p": p.copy(),
-                               "behind": behind.copy()}
-        disp = np.linalg.norm(p - sk["p"], axis=1)
-        sk["p"][:] = p
-        sk["acc"] += np.maximum(disp[row_e], disp[row_e + 1])
-        need = (sk["clear"] - sk["acc"] < self._constraint_distance() + SKIN_MARGIN_M) | (behind != sk["behind"])
-        sk["behind"][:] = behind
-        idx = np.nonzero(need)[0]
+                               "behind": behind.copy(), "need": np.zeros(n, np.bool_)}
+        idx = DK.skin_update(p, sk["p"], row_e, sk["clear"], sk["acc"], behind, sk["behind"],
+                             self._constraint_distance() + SKIN_MARGIN_M, sk["need"])
         self.stats.queried = int(idx.size)
         if idx.size:
             q = self._query(np.ascontiguousarray(a[idx]), np.ascontiguousarray(b[idx]), behind[idx])
-            sk["clear"][idx] = np.asarray(q.clearance, float)
-            sk["t"][idx] = np.asarray(q.t, float)
-            sk["point"][idx] = np.asarray(q.point, float)
-            sk["normal"][idx] = np.asarray(q.normal, float)
-            sk["acc"][idx] = 0.0
+            DK.skin_store(idx, np.asarray(q.clearance, float), np.asarray(q.t, float),
+                          np.asarray(q.point, float), np.asarray(q.normal, float),
+                          sk["clear"], sk["t"], sk["point"], sk["normal"], sk["acc"])
         # skipped rows report their cached clearance (> the contact distance; exact for the rest)
-        return CapsuleQuery(sk["clear"].copy(), sk["t"], sk["point"], sk["normal"])
+        return sk["clear"], sk["t"], sk["point"], sk["normal"]
 
     def _detect(self) -> None:
         """Query the wall for the sub-capsules of the inserted elements; build the next constraint set."""
@@ -675,71 +680,39 @@ class Simulation:
         if elems.size == 0:
             return
         m, p = self.subdivisions, self.state.p
-        k = np.arange(m)
-        sa = (np.repeat(k[None, :], elems.size, 0) / m).reshape(-1)
-        e = np.repeat(elems, m)
-        d = p[e + 1] - p[e]
-        a = p[e] + sa[:, None] * d
-        b = a + d / m
-        n_cap = e.size
-        # rows 0..n_cap-1: the sub-capsules (witness point where each is closest to the wall); then
-        # the fixed points at the sub-capsule boundaries and the tip (degenerate capsules): a witness
-        # alone lets the rest of its sub-capsule dip into a wall that curves towards it
-        tip = p[-1:]
-        row_e = np.concatenate([e, e, [self.model.n - 2]])
-        q = self._query_rows(np.concatenate([a, a, tip]), np.concatenate([b, a, tip]), row_e,
-                             full=self._introducer is not None and self.detection_skin)
-        clear = np.asarray(q.clearance, float)
-        self._min_clearance = float(clear[:n_cap].min()) if np.isfinite(clear[:n_cap]).any() else math.inf
-        sel = np.nonzero(clear < self._constraint_distance())[0]
-        row_s = np.concatenate([sa + np.asarray(q.t, float)[:n_cap] / m, sa, [1.0]])
-        n_slots = (self.model.n - 1) * m
-        row_slot = np.concatenate([e * m + np.tile(k, elems.size), n_slots + e * m + np.tile(k, elems.size),
-                                   [2 * n_slots]])
-        normal = np.ascontiguousarray(np.asarray(q.normal, float)[sel])
-        d_sel = p[row_e[sel] + 1] - p[row_e[sel]]
-        axis = d_sel / np.linalg.norm(d_sel, axis=1)[:, None]
-        t1, t2 = tangent_basis(normal, axis) if sel.size else (normal.copy(), normal.copy())
-        sub = row_slot[sel]
-        gap = clear[sel]
-        elem, s_par = row_e[sel].astype(np.int64), row_s[sel]
-        point = np.asarray(q.point, float)[sel]
-        lag = self._lag_normal[sub]  # the previous step's normal force of the sub-capsule (all planes)
-        fric = lag.copy()            # friction rides on the first plane only: mu x that total force
+        # rows (sim_core._kernels_detect): the sub-capsules (witness point where each is closest to
+        # the wall), then the fixed points at the sub-capsule boundaries and the tip (degenerate
+        # capsules): a witness alone lets the rest of its sub-capsule dip into a wall that curves
+        # towards it
+        n_rows = 2 * elems.size * m + 1
+        a, b = np.empty((n_rows, 3)), np.empty((n_rows, 3))
+        row_e, row_sa, row_slot = np.empty(n_rows, np.int64), np.empty(n_rows), np.empty(n_rows, np.int64)
+        DK.capsule_rows(p, elems, m, a, b, row_e, row_sa, row_slot)
+        clear, t, point, normal = self._query_rows(a, b, row_e, full=self._introducer is not None and self.detection_skin)
+        (self._min_clearance, elem, s_par, point, normal, t1, t2, gap, sub,
+         lag) = DK.select_rows(p, clear, t, point, normal, row_e, row_sa, row_slot, elems.size * m, m,
+                               self._constraint_distance(), self._lag_normal)
+        # lag: the previous step's normal force of the sub-capsule (all planes); friction rides on
+        # the row's own plane only: mu x that total force
+        fric = lag.copy()
         # extra wall planes on rows' points: facet neighbours, and the planes a retried step pinned
         extra = [self._neighbour_planes(elem, s_par, normal, gap, sub)]
         if self._pinned is not None:
             extra.append(self._pinned)
-        for pe, ps, pp, pn, pslot in extra:
-            if pe.size == 0:
-                continue
-            ax = p[pe + 1] - p[pe]
-            pt1, pt2 = tangent_basis(pn, ax / np.linalg.norm(ax, axis=1)[:, None])
-            elem, s_par = np.concatenate([elem, pe]), np.concatenate([s_par, ps])
-            point, normal = np.concatenate([point, pp]), np.concatenate([normal, pn])
-            t1, t2 = np.concatenate([t1, pt1]), np.concatenate([t2, pt2])
-            gap = np.concatenate([gap, self._plane_gaps(pe, ps, pp, pn)])
-            sub = np.concatenate([sub, pslot])
-            lag = np.concatenate([lag, self._lag_normal[pslot]])
-            fric = np.concatenate([fric, np.zeros(pslot.size)])  # friction rides on the row's own plane
+        for x_elem, x_s, x_point, x_normal, x_sub in extra:
+            if x_elem.size:
+                elem, s_par, point, normal, t1, t2, gap, sub, lag, fric = DK.append_planes(
+                    p, self.model.radius, self._lag_normal, elem, s_par, point, normal, t1, t2, gap, sub,
+                    lag, fric, x_elem, x_s, np.ascontiguousarray(x_point), np.ascontiguousarray(x_normal), x_sub)
         # the barrier needs a positive gap: a penetration left by the previous step's planes (wall
         # curvature, normal changes; micrometres) moves the barrier origin below it, so it is pushed out
         off = np.minimum(0.0, gap - 0.1 * self.barrier_distance)
         self._cset = ContactSet(
-            elem=elem, sub=sub.astype(np.int64), s=np.ascontiguousarray(s_par),
-            point=point, normal=np.ascontiguousarray(normal), t1=np.ascontiguousarray(t1),
-            t2=np.ascontiguousarray(t2), gap0=np.ascontiguousarray(gap), off=np.ascontiguousarray(off),
-            lag=np.ascontiguousarray(fric), force=np.zeros((elem.size, 3)),
+            elem=elem, sub=sub, s=s_par, point=point, normal=normal, t1=t1, t2=t2, gap0=gap, off=off,
+            lag=fric, force=np.zeros((elem.size, 3)),
             # the adaptive barrier stiffness follows the last normal force, capped: uncapped, a large
             # force stiffens the barrier, which makes the next force larger (a runaway to 1e24 N)
-            kappa=np.ascontiguousarray(2.0 * np.minimum(lag, KAPPA_FORCE_CAP_N) / self.barrier_distance))
-
-    def _plane_gaps(self, elem: np.ndarray, s_par: np.ndarray, point: np.ndarray, normal: np.ndarray) -> np.ndarray:
-        """Clearance (m) of the catheter's surface at the centreline points (elem, s) from the wall
-        planes through ``point`` with inward ``normal``."""
-        p = self.state.p
-        x = (1.0 - s_par)[:, None] * p[elem] + s_par[:, None] * p[elem + 1]
-        return np.einsum("ij,ij->i", normal, x - point) - self.model.radius
+            kappa=2.0 * np.minimum(lag, KAPPA_FORCE_CAP_N) / self.barrier_distance)
 
     def _neighbour_planes(self, elem: np.ndarray, s_par: np.ndarray, normal: np.ndarray, gap: np.ndarray,
                           sub: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -753,38 +726,19 @@ class Simulation:
         point, so the point is kept inside the local intersection of the wall's half-spaces.
         Returns (elem, s, point, normal, sub) of the extra planes (possibly empty).
         """
-        empty = (np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64))
         if self.vessel is None or not hasattr(self.vessel, "query_points") or self._smooth_wall:
-            return empty  # a smooth analytic wall: its tangent planes need no facet neighbours
+            return _NO_PLANES  # a smooth analytic wall: its tangent planes need no facet neighbours
         p = self.state.p
-        x = (1.0 - s_par)[:, None] * p[elem] + s_par[:, None] * p[elem + 1]
         # without an introducer the vessel answers everywhere; with one, only past the inlet
-        ahead = ~self._behind_inlet(x) if self._introducer is not None else np.ones(len(x), bool)
-        near = np.nonzero((gap < NEIGHBOUR_GAP) & ahead)[0]
+        near, probes = DK.neighbour_probes(p, elem, s_par, normal, gap, NEIGHBOUR_GAP, NEIGHBOUR_PROBE,
+                                           self._inlet_p, self._inlet_d, 2.0 * self.model.radius,
+                                           self._introducer is not None)
         if near.size == 0:
-            return empty
-        i, x = elem[near], x[near]
-        axis = p[i + 1] - p[i]
-        u1, u2 = tangent_basis(normal[near], axis / np.linalg.norm(axis, axis=1)[:, None])
-        probes = np.concatenate([x + NEIGHBOUR_PROBE * u1, x - NEIGHBOUR_PROBE * u1,
-                                 x + NEIGHBOUR_PROBE * u2, x - NEIGHBOUR_PROBE * u2])
+            return _NO_PLANES
         q = self.vessel.query_points(probes)
-        nq = np.asarray(q.normal, float).reshape(4, near.size, 3)
-        cq = np.asarray(q.closest, float).reshape(4, near.size, 3)
-        unit = np.abs(np.linalg.norm(nq, axis=2) - 1.0) <= 1e-6
-        new_plane = unit & (np.einsum("jkc,kc->jk", nq, normal[near]) <= NEIGHBOUR_COS)
-        for j in range(1, 4):  # one plane per direction: drop probes repeating an earlier probe's plane
-            for i in range(j):
-                new_plane[j] &= ~(new_plane[i] & (np.einsum("kc,kc->k", nq[j], nq[i]) > NEIGHBOUR_COS))
-        jj, kk = np.nonzero(new_plane)
-        if jj.size == 0:
-            return empty
-        order = np.argsort(kk, kind="stable")  # contacts in order, as the rows they extend
-        jj, kk = jj[order], kk[order]
-        idx, nrm, pt = near[kk], nq[jj, kk], cq[jj, kk]
-        keep = self._plane_gaps(elem[idx], s_par[idx], pt, nrm) < NEIGHBOUR_GAP + NEIGHBOUR_PROBE  # the local wall
-        idx, pt, nrm = idx[keep], pt[keep], nrm[keep]
-        return elem[idx], s_par[idx], pt, nrm, sub[idx]
+        return DK.neighbour_planes(p, elem, s_par, normal, sub, near, np.ascontiguousarray(q.normal, dtype=float),
+                                   np.ascontiguousarray(q.closest, dtype=float), NEIGHBOUR_COS,
+                                   NEIGHBOUR_GAP + NEIGHBOUR_PROBE, self.model.radius)
 
     # ------------------------------------------------------------------ outputs
     def _empty_contacts(self) -> Contacts:

@@ -1,0 +1,319 @@
+"""Compiled glue of `Simulation._detect`: the detection rows, their Verlet skin, the constraint
+selection and the facet-neighbour probes, around the vessel's own (compiled) queries.
+
+Rows (R = 2 k m + 1 for k tested elements of m sub-capsules each): rows 0..km-1 are the
+sub-capsules (the wall answers the witness point where each is closest), rows km..2km-1 the fixed
+points at the sub-capsule starts (degenerate capsules), row 2km the tip. Each row has an element,
+a parameter offset ``sa`` (the sub-capsule start, in [0, 1)) and a contact slot: ``e m + j`` for a
+sub-capsule, ``(n - 1) m + e m + j`` for a boundary point, ``2 (n - 1) m`` for the tip; the slot
+carries the row's normal force from one step to the next (friction, barrier stiffness).
+
+Units m, world frame. Every kernel writes into arrays it is given or returns fresh ones; the
+arithmetic follows the numpy expressions it replaced term by term.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from sim_core.contact import _tangent_basis
+
+__all__ = ["capsule_rows", "skin_update", "skin_store", "select_rows", "neighbour_probes",
+           "neighbour_planes", "plane_gaps", "append_planes"]
+
+
+@njit(cache=True, error_model="numpy")
+def capsule_rows(p, elems, m, a, b, row_e, row_sa, row_slot):
+    """Fill the R = 2 k m + 1 detection rows of elements ``elems`` (capsule ends a, b)."""
+    k = elems.shape[0]
+    n_slots = (p.shape[0] - 1) * m
+    km = k * m
+    r = 0
+    for ii in range(k):
+        e = elems[ii]
+        for j in range(m):
+            sa = j / m
+            for c in range(3):
+                d = p[e + 1, c] - p[e, c]
+                a[r, c] = p[e, c] + sa * d
+                b[r, c] = a[r, c] + d / m
+                a[km + r, c] = a[r, c]
+                b[km + r, c] = a[r, c]
+            row_e[r] = e
+            row_e[km + r] = e
+            row_sa[r] = sa
+            row_sa[km + r] = sa
+            row_slot[r] = e * m + j
+            row_slot[km + r] = n_slots + e * m + j
+            r += 1
+    t = 2 * km
+    for c in range(3):
+        a[t, c] = p[p.shape[0] - 1, c]
+        b[t, c] = p[p.shape[0] - 1, c]
+    row_e[t] = p.shape[0] - 2
+    row_sa[t] = 1.0
+    row_slot[t] = 2 * n_slots
+
+
+@njit(cache=True, error_model="numpy")
+def behind_inlet(a, b, p_in, d, limit, out):
+    """out[r] = the midpoint of row r lies less than ``limit`` past the inlet plane (p_in, d)."""
+    for r in range(a.shape[0]):
+        s = 0.0
+        for c in range(3):
+            s += (0.5 * (a[r, c] + b[r, c]) - p_in[c]) * d[c]
+        out[r] = s < limit
+
+
+@njit(cache=True, error_model="numpy")
+def skin_update(p, p_last, row_e, clear, acc, behind, behind_last, threshold, need):
+    """Verlet skin: add each row's motion bound since the last call (the larger displacement of its
+    element's two nodes) to ``acc``; a row needs a query when its cached clearance minus that bound
+    is below ``threshold`` or it crossed the inlet's test boundary. Updates p_last and behind_last;
+    returns the indices of the rows to query."""
+    n = p.shape[0]
+    disp = np.empty(n)
+    for i in range(n):
+        dx, dy, dz = p[i, 0] - p_last[i, 0], p[i, 1] - p_last[i, 1], p[i, 2] - p_last[i, 2]
+        disp[i] = math.sqrt(dx * dx + dy * dy + dz * dz)
+        p_last[i, 0], p_last[i, 1], p_last[i, 2] = p[i, 0], p[i, 1], p[i, 2]
+    count = 0
+    for r in range(row_e.shape[0]):
+        e = row_e[r]
+        acc[r] += max(disp[e], disp[e + 1])
+        need[r] = clear[r] - acc[r] < threshold or behind[r] != behind_last[r]
+        behind_last[r] = behind[r]
+        count += need[r]
+    idx = np.empty(count, np.int64)
+    k = 0
+    for r in range(row_e.shape[0]):
+        if need[r]:
+            idx[k] = r
+            k += 1
+    return idx
+
+
+@njit(cache=True, error_model="numpy")
+def skin_store(idx, q_clear, q_t, q_point, q_normal, clear, t, point, normal, acc):
+    """Store the answers of the queried rows ``idx`` in the skin's cache (their motion bound restarts)."""
+    for k in range(idx.shape[0]):
+        r = idx[k]
+        clear[r] = q_clear[k]
+        t[r] = q_t[k]
+        for c in range(3):
+            point[r, c] = q_point[k, c]
+            normal[r, c] = q_normal[k, c]
+        acc[r] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def select_rows(p, clear, t, point, normal, row_e, row_sa, row_slot, n_cap, m, cdist, lag_normal):
+    """Rows closer than ``cdist`` become constraints: their element, parameter along the element
+    (sa + t / m for a sub-capsule's witness), wall point, normal, contact frame, clearance, slot and
+    the slot's previous normal force. Also the smallest clearance of the sub-capsules (inf if none
+    is finite)."""
+    R = clear.shape[0]
+    min_clear = math.inf
+    for r in range(n_cap):
+        if clear[r] < min_clear:
+            min_clear = clear[r]
+    k = 0
+    for r in range(R):
+        k += clear[r] < cdist
+    elem = np.empty(k, np.int64)
+    s = np.empty(k)
+    pt = np.empty((k, 3))
+    nrm = np.empty((k, 3))
+    axis = np.empty((k, 3))
+    gap = np.empty(k)
+    sub = np.empty(k, np.int64)
+    lag = np.empty(k)
+    i = 0
+    for r in range(R):
+        if not clear[r] < cdist:
+            continue
+        e = row_e[r]
+        elem[i] = e
+        s[i] = row_sa[r] + t[r] / m if r < n_cap else row_sa[r]
+        dx, dy, dz = p[e + 1, 0] - p[e, 0], p[e + 1, 1] - p[e, 1], p[e + 1, 2] - p[e, 2]
+        ln = math.sqrt(dx * dx + dy * dy + dz * dz)
+        axis[i, 0], axis[i, 1], axis[i, 2] = dx / ln, dy / ln, dz / ln
+        for c in range(3):
+            pt[i, c] = point[r, c]
+            nrm[i, c] = normal[r, c]
+        gap[i] = clear[r]
+        sub[i] = row_slot[r]
+        lag[i] = lag_normal[row_slot[r]]
+        i += 1
+    t1 = np.empty((k, 3))
+    t2 = np.empty((k, 3))
+    _tangent_basis(nrm, axis, t1, t2)
+    return min_clear, elem, s, pt, nrm, t1, t2, gap, sub, lag
+
+
+@njit(cache=True, error_model="numpy")
+def _centreline(p, e, s, out):
+    for c in range(3):
+        out[c] = (1.0 - s) * p[e, c] + s * p[e + 1, c]
+
+
+@njit(cache=True, error_model="numpy")
+def plane_gaps(p, elem, s, point, normal, radius):
+    """Clearance (m) of the catheter surface at the centreline points (elem, s) from the planes
+    through ``point`` with inward ``normal``."""
+    out = np.empty(elem.shape[0])
+    x = np.empty(3)
+    for i in range(elem.shape[0]):
+        _centreline(p, elem[i], s[i], x)
+        out[i] = (normal[i, 0] * (x[0] - point[i, 0]) + normal[i, 1] * (x[1] - point[i, 1])
+                  + normal[i, 2] * (x[2] - point[i, 2])) - radius
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def neighbour_probes(p, elem, s, normal, gap, max_gap, probe, p_in, d, behind_limit, use_inlet):
+    """Constraints within ``max_gap`` of the wall (and, ``use_inlet``, at least ``behind_limit`` past
+    the inlet plane) and their four probe points: the centreline point shifted by ``probe`` along
+    +t1, -t1, +t2, -t2 of its contact frame, laid out as (4 * nn, 3) direction-major."""
+    k = elem.shape[0]
+    x = np.empty((k, 3))
+    keep = np.zeros(k, np.bool_)
+    nn = 0
+    for i in range(k):
+        _centreline(p, elem[i], s[i], x[i])
+        ahead = True
+        if use_inlet:
+            a = 0.0
+            for c in range(3):
+                a += (x[i, c] - p_in[c]) * d[c]
+            ahead = not a < behind_limit
+        keep[i] = gap[i] < max_gap and ahead
+        nn += keep[i]
+    near = np.empty(nn, np.int64)
+    j = 0
+    for i in range(k):
+        if keep[i]:
+            near[j] = i
+            j += 1
+    axis = np.empty((nn, 3))
+    nrm = np.empty((nn, 3))
+    for j in range(nn):
+        e = elem[near[j]]
+        dx, dy, dz = p[e + 1, 0] - p[e, 0], p[e + 1, 1] - p[e, 1], p[e + 1, 2] - p[e, 2]
+        ln = math.sqrt(dx * dx + dy * dy + dz * dz)
+        axis[j, 0], axis[j, 1], axis[j, 2] = dx / ln, dy / ln, dz / ln
+        for c in range(3):
+            nrm[j, c] = normal[near[j], c]
+    u1 = np.empty((nn, 3))
+    u2 = np.empty((nn, 3))
+    _tangent_basis(nrm, axis, u1, u2)
+    probes = np.empty((4 * nn, 3))
+    for j in range(nn):
+        for c in range(3):
+            xc = x[near[j], c]
+            probes[j, c] = xc + probe * u1[j, c]
+            probes[nn + j, c] = xc - probe * u1[j, c]
+            probes[2 * nn + j, c] = xc + probe * u2[j, c]
+            probes[3 * nn + j, c] = xc - probe * u2[j, c]
+    return near, probes
+
+
+@njit(cache=True, error_model="numpy")
+def neighbour_planes(p, elem, s, normal, sub, near, q_normal, q_closest, cos_same, max_plane_gap, radius):
+    """From the probes' answers (4 * nn rows, as laid out by `neighbour_probes`), the extra planes:
+    a probe's (unit-normal) plane whose normal differs from its contact's (cos <= cos_same) and from
+    the planes of the earlier probes of the same contact, and which passes within
+    ``max_plane_gap`` of the contact's surface point. In contact order, then probe order.
+    Returns (elem, s, point, normal, sub) of the extra planes."""
+    nn = near.shape[0]
+    new = np.zeros((4, nn), np.bool_)
+    for j in range(4):
+        for k in range(nn):
+            r = j * nn + k
+            q0, q1, q2 = q_normal[r, 0], q_normal[r, 1], q_normal[r, 2]
+            unit = abs(math.sqrt(q0 * q0 + q1 * q1 + q2 * q2) - 1.0) <= 1e-6
+            c0 = normal[near[k]]
+            new[j, k] = unit and (q0 * c0[0] + q1 * c0[1] + q2 * c0[2]) <= cos_same
+    for j in range(1, 4):  # one plane per direction: drop probes repeating an earlier probe's plane
+        for i in range(j):
+            for k in range(nn):
+                if new[j, k] and new[i, k]:
+                    rj, ri = j * nn + k, i * nn + k
+                    dot = (q_normal[rj, 0] * q_normal[ri, 0] + q_normal[rj, 1] * q_normal[ri, 1]
+                           + q_normal[rj, 2] * q_normal[ri, 2])
+                    if dot > cos_same:
+                        new[j, k] = False
+    count = 0
+    for k in range(nn):
+        for j in range(4):
+            count += new[j, k]
+    o_elem = np.empty(count, np.int64)
+    o_s = np.empty(count)
+    o_pt = np.empty((count, 3))
+    o_n = np.empty((count, 3))
+    o_sub = np.empty(count, np.int64)
+    x = np.empty(3)
+    i = 0
+    for k in range(nn):
+        c = near[k]
+        for j in range(4):
+            if not new[j, k]:
+                continue
+            r = j * nn + k
+            _centreline(p, elem[c], s[c], x)
+            g = (q_normal[r, 0] * (x[0] - q_closest[r, 0]) + q_normal[r, 1] * (x[1] - q_closest[r, 1])
+                 + q_normal[r, 2] * (x[2] - q_closest[r, 2])) - radius
+            if not g < max_plane_gap:  # not the local wall
+                continue
+            o_elem[i] = elem[c]
+            o_s[i] = s[c]
+            o_sub[i] = sub[c]
+            for a in range(3):
+                o_pt[i, a] = q_closest[r, a]
+                o_n[i, a] = q_normal[r, a]
+            i += 1
+    return o_elem[:i].copy(), o_s[:i].copy(), o_pt[:i].copy(), o_n[:i].copy(), o_sub[:i].copy()
+
+
+@njit(cache=True, error_model="numpy")
+def append_planes(p, radius, lag_normal, elem, s, point, normal, t1, t2, gap, sub, lag, fric,
+                  x_elem, x_s, x_point, x_normal, x_sub):
+    """The constraint arrays with the extra planes (x_*) of rows' points appended: their contact
+    frame, their gap from the catheter surface, the slot's previous normal force; no friction
+    (friction rides on the row's own plane)."""
+    k0, k1 = elem.shape[0], x_elem.shape[0]
+    k = k0 + k1
+    o_elem = np.empty(k, np.int64)
+    o_s = np.empty(k)
+    o_pt = np.empty((k, 3))
+    o_n = np.empty((k, 3))
+    o_t1 = np.empty((k, 3))
+    o_t2 = np.empty((k, 3))
+    o_gap = np.empty(k)
+    o_sub = np.empty(k, np.int64)
+    o_lag = np.empty(k)
+    o_fric = np.empty(k)
+    for i in range(k0):
+        o_elem[i], o_s[i], o_gap[i], o_sub[i], o_lag[i], o_fric[i] = elem[i], s[i], gap[i], sub[i], lag[i], fric[i]
+        for c in range(3):
+            o_pt[i, c], o_n[i, c], o_t1[i, c], o_t2[i, c] = point[i, c], normal[i, c], t1[i, c], t2[i, c]
+    axis = np.empty((k1, 3))
+    for i in range(k1):
+        e = x_elem[i]
+        dx, dy, dz = p[e + 1, 0] - p[e, 0], p[e + 1, 1] - p[e, 1], p[e + 1, 2] - p[e, 2]
+        ln = math.sqrt(dx * dx + dy * dy + dz * dz)
+        axis[i, 0], axis[i, 1], axis[i, 2] = dx / ln, dy / ln, dz / ln
+    xt1 = np.empty((k1, 3))
+    xt2 = np.empty((k1, 3))
+    _tangent_basis(x_normal, axis, xt1, xt2)
+    xg = plane_gaps(p, x_elem, x_s, x_point, x_normal, radius)
+    for i in range(k1):
+        j = k0 + i
+        o_elem[j], o_s[j], o_gap[j], o_sub[j] = x_elem[i], x_s[i], xg[i], x_sub[i]
+        o_lag[j] = lag_normal[x_sub[i]]
+        o_fric[j] = 0.0
+        for c in range(3):
+            o_pt[j, c], o_n[j, c], o_t1[j, c], o_t2[j, c] = x_point[i, c], x_normal[i, c], xt1[i, c], xt2[i, c]
+    return o_elem, o_s, o_pt, o_n, o_t1, o_t2, o_gap, o_sub, o_lag, o_fric
