@@ -120,7 +120,7 @@ class _SolverSettings:
     # not a snap to another buckled shape that the line search would accept as an energy decrease
     max_dx_step: float = 1.0e-4
     max_backtracks: int = 20  # line-search halvings per iteration
-    kappa_factor: float = 1e-3  # barrier stiffness / max translational diagonal of the tangent
+    kappa_factor: float = 1e-4  # barrier stiffness / max translational diagonal of the tangent
     max_speed: float = 100.0  # m/s, above which a step is declared diverged
 
 
