@@ -129,7 +129,7 @@ def _cell_centre(origin, h, bi, bj, bl, c):
 
 
 @njit(cache=True)
-def _block_cells(tri, origin, h, nb, b, bstart, bitems, band, want_fill, out_count, out_items):
+def _block_cells(tri, origin, h, nb, b, bstart, bitems, band, want_fill, out_count, out_items, out_dist):
     """Nearest distance and candidate lists for the BLOCK_CELLS cells of block b.
 
     A triangle T is a candidate of cell C (centre c, half-diagonal r) when its lower bound
@@ -198,9 +198,13 @@ def _block_cells(tri, origin, h, nb, b, bstart, bitems, band, want_fill, out_cou
                 o2 = np.argsort(dist[sel])
                 for q in range(cnt):
                     out_items[total + q] = ks[sel[o2[q]]]
+                    # the distance from the cell centre, rounded down (float32): the query's
+                    # early exit needs a lower bound
+                    out_dist[total + q] = np.float32(dist[sel[o2[q]]] * (1.0 - 1e-6))
         else:
             if want_fill and kmin >= 0:
                 out_items[total] = ks[kmin]
+                out_dist[total] = 0.0
             cnt = 1
         out_count[c] = cnt
         total += cnt
@@ -213,22 +217,25 @@ def count_candidates(tri, origin, h, nb, active, bstart, bitems, band):
     na = active.shape[0]
     counts = np.zeros((na, BLOCK_CELLS), np.int32)
     dummy = np.empty(0, np.int32)
+    dummy_d = np.empty(0, np.float32)
     for a in prange(na):
-        _block_cells(tri, origin, h, nb, active[a], bstart, bitems, band, False, counts[a], dummy)
+        _block_cells(tri, origin, h, nb, active[a], bstart, bitems, band, False, counts[a], dummy, dummy_d)
     return counts
 
 
 @njit(cache=True, parallel=True)
 def fill_candidates(tri, origin, h, nb, active, bstart, bitems, band, cell_start):
-    """Candidate triangle ids for every active cell, laid out by ``cell_start`` (CSR)."""
+    """Candidate triangle ids for every active cell, laid out by ``cell_start`` (CSR), nearest to
+    the cell centre first, and their distances from the cell centre (float32, rounded down)."""
     na = active.shape[0]
     items = np.empty(cell_start[-1], np.int32)
+    dists = np.empty(cell_start[-1], np.float32)
     for a in prange(na):
         s = cell_start[a * BLOCK_CELLS]
         e = cell_start[(a + 1) * BLOCK_CELLS]
         tmp = np.empty(BLOCK_CELLS, np.int32)
-        _block_cells(tri, origin, h, nb, active[a], bstart, bitems, band, True, tmp, items[s:e])
-    return items
+        _block_cells(tri, origin, h, nb, active[a], bstart, bitems, band, True, tmp, items[s:e], dists[s:e])
+    return items, dists
 
 
 @njit(cache=True, parallel=True)
@@ -305,7 +312,7 @@ def flood_fill(blocked, seed):
 
 @njit(cache=True)
 def _query_one(px, py, pz, tri, plane, nfeat, rim, open_c, open_n, origin, inv_h, h, ncell, nb,
-               block_of, cell_start, cand, pad, out, skip_above=1e301):
+               block_of, cell_start, cand, cand_d, pad, out, skip_above=1e301):
     """Signed distance, closest point and into-lumen normal of one point (mesh frame).
 
     Writes out[0] = signed distance, out[1:4] = closest point, out[4:7] = normal. With a finite
@@ -341,9 +348,17 @@ def _query_one(px, py, pz, tri, plane, nfeat, rim, open_c, open_n, origin, inv_h
         s = -1
         e = 0
     best = 1e300
+    best_d = 1e150
     bqx = bqy = bqz = 0.0
     bk = -1
     bf = 0
+    # |p - c| for the cell centre c: a candidate at distance d_c from c is at least d_c - |p - c|
+    # from p, and the list is sorted by d_c, so once that bound reaches the best distance found
+    # no later candidate can be nearer (the answer is the one a full scan gives)
+    rp = 0.0
+    if e - s > 1:
+        rp = math.sqrt((px - (origin[0] + (i + 0.5) * h)) ** 2 + (py - (origin[1] + (j + 0.5) * h)) ** 2
+                       + (pz - (origin[2] + (l + 0.5) * h)) ** 2)
     # A far cell or block (beyond the band) holds one representative triangle coded -(k+1) - nt
     # * outside: only roughly the nearest, so the sign of its feature is unreliable and the flag
     # (exact at the cell / block centre, built once) decides the sign.
@@ -360,10 +375,13 @@ def _query_one(px, py, pz, tri, plane, nfeat, rim, open_c, open_n, origin, inv_h
         pd = plane[k, 0] * px + plane[k, 1] * py + plane[k, 2] * pz - plane[k, 3]
         if pd * pd >= best:
             continue
+        if t >= 0 and cand_d[t] - rp >= best_d:
+            break  # (tested only for candidates the plane bound did not skip: short lists pay nothing)
         qx, qy, qz, f = closest_on_triangle(px, py, pz, tri, k)
         d2 = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
         if d2 < best:
             best = d2
+            best_d = math.sqrt(d2)
             bqx, bqy, bqz = qx, qy, qz
             bk = k
             bf = f
@@ -424,14 +442,14 @@ def _to_world(R, t, x, y, z, is_point):
 
 @njit(cache=True, nogil=True)
 def query_points(p_W, R, t, tri, plane, nfeat, rim, open_c, open_n, origin, h, ncell, nb, block_of,
-                 cell_start, cand, pad, sd, closest, normal):
+                 cell_start, cand, cand_d, pad, sd, closest, normal):
     """Point queries; inputs and outputs in the world frame (pose R, t of the mesh frame)."""
     out = np.empty(7)
     inv_h = 1.0 / h
     for i in range(p_W.shape[0]):
         x, y, z = _to_mesh(p_W, R, t, i)
         _query_one(x, y, z, tri, plane, nfeat, rim, open_c, open_n, origin, inv_h, h, ncell, nb,
-                   block_of, cell_start, cand, pad, out)
+                   block_of, cell_start, cand, cand_d, pad, out)
         sd[i] = out[0]
         closest[i, 0], closest[i, 1], closest[i, 2] = _to_world(R, t, out[1], out[2], out[3], True)
         normal[i, 0], normal[i, 1], normal[i, 2] = _to_world(R, t, out[4], out[5], out[6], False)
@@ -485,8 +503,8 @@ def _next_t(T, F, D, n, sx, sy, sz, L2, best):
 
 @njit(cache=True, nogil=True)
 def query_capsules(a_W, b_W, radius, R, t, tri, plane, nfeat, rim, open_c, open_n, origin, h, ncell,
-                   nb, block_of, cell_start, cand, pad, max_step, refine_below, clearance, tpar, point,
-                   normal):
+                   nb, block_of, cell_start, cand, cand_d, pad, max_step, refine_below, clearance, tpar,
+                   point, normal):
     """Capsule queries: minimum over each segment of signed distance minus radius.
 
     The segment is sampled every ``max_step`` metres (at least both ends, at most 12 samples),
@@ -517,8 +535,8 @@ def query_capsules(a_W, b_W, radius, R, t, tri, plane, nfeat, rim, open_c, open_
                 out[:] = prev[:]
             else:
                 _query_one(ax + tt * sx, ay + tt * sy, az + tt * sz, tri, plane, nfeat, rim, open_c,
-                           open_n, origin, inv_h, h, ncell, nb, block_of, cell_start, cand, pad, out,
-                           tau)
+                           open_n, origin, inv_h, h, ncell, nb, block_of, cell_start, cand, cand_d, pad,
+                           out, tau)
             if j == ns - 1:
                 prev[:] = out[:]
             n = _insert_sample(T, F, D, n, tt, out)
@@ -534,7 +552,8 @@ def query_capsules(a_W, b_W, radius, R, t, tri, plane, nfeat, rim, open_c, open_
                 if tt < 0.0:
                     break
                 _query_one(ax + tt * sx, ay + tt * sy, az + tt * sz, tri, plane, nfeat, rim, open_c,
-                           open_n, origin, inv_h, h, ncell, nb, block_of, cell_start, cand, pad, out)
+                           open_n, origin, inv_h, h, ncell, nb, block_of, cell_start, cand, cand_d, pad,
+                           out)
                 n = _insert_sample(T, F, D, n, tt, out)
                 fmin = min(fmin, out[0])
         jb = 0

@@ -23,7 +23,7 @@ FAR_SIGN_CANDIDATES = 16
 Progress = Callable[[str], None]
 
 _ARRAYS = ("tri", "nfeat", "rim", "open_c", "open_n", "origin", "ncell", "nb", "block_of",
-           "cell_start", "cand")
+           "cell_start", "cand", "cand_d")
 
 
 @dataclass(frozen=True)
@@ -100,8 +100,8 @@ class ProximityField:
         if cell_start[-1] >= 2**31:
             raise MemoryError(f"proximity field too large ({cell_start[-1]} candidates): use a larger cell_m")
         cell_start = cell_start.astype(np.int32)
-        cand = K.fill_candidates(tri, grid.origin, h, grid.nb, nonempty, bstart, bitems,
-                                 params.band_m, cell_start)
+        cand, cand_d = K.fill_candidates(tri, grid.origin, h, grid.nb, nonempty, bstart, bitems,
+                                         params.band_m, cell_start)
         say("inside/outside flags of the far cells and blocks")
         pos, centres = K.single_candidate_cells(grid.origin, h, grid.nb, nonempty, cell_start, cand, tri,
                                                 params.band_m)
@@ -112,7 +112,7 @@ class ProximityField:
         block_of[nonempty] = np.arange(len(nonempty), dtype=np.int64)
         arrays = dict(tri=tri, nfeat=nfeat, rim=rim, open_c=open_c, open_n=open_n,
                       origin=grid.origin, ncell=grid.ncell, nb=grid.nb,
-                      block_of=block_of.astype(np.int64), cell_start=cell_start, cand=cand)
+                      block_of=block_of.astype(np.int64), cell_start=cell_start, cand=cand, cand_d=cand_d)
         return cls(arrays, h, pad, params.capsule_step_m, params.capsule_refine_below_m)
 
     @staticmethod
@@ -157,7 +157,7 @@ class ProximityField:
         """Fill ``sd`` (n,), ``closest`` (n,3), ``normal`` (n,3) for world points ``p_W`` (n,3) m."""
         K.query_points(p_W, R_WM, p_WM, self.tri, self.plane, self.nfeat, self.rim, self.open_c, self.open_n,
                        self.origin, self.h, self.ncell, self.nb, self.block_of, self.cell_start,
-                       self.cand, self.pad, sd, closest, normal)
+                       self.cand, self.cand_d, self.pad, sd, closest, normal)
 
     def query_capsules(self, a_W: np.ndarray, b_W: np.ndarray, radius: np.ndarray,
                        R_WM: np.ndarray, p_WM: np.ndarray, clearance: np.ndarray, t: np.ndarray,
@@ -165,7 +165,7 @@ class ProximityField:
         """Fill the capsule outputs for segments ``a_W`` -> ``b_W`` (n,3) m of radius (n,) m."""
         K.query_capsules(a_W, b_W, radius, R_WM, p_WM, self.tri, self.plane, self.nfeat, self.rim,
                          self.open_c, self.open_n, self.origin, self.h, self.ncell, self.nb,
-                         self.block_of, self.cell_start, self.cand, self.pad, self.capsule_step,
+                         self.block_of, self.cell_start, self.cand, self.cand_d, self.pad, self.capsule_step,
                          self.refine_below, clearance, t, point, normal)
 
     def stats(self) -> dict[str, float]:

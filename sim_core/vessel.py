@@ -26,7 +26,7 @@ import numpy as np
 from sim_core.geometry_field import FieldParams, ProximityField
 from sim_core.geometry_lumen import LumenError, Opening, Surface, prepare_surface
 
-CACHE_VERSION = 8  # 5-8: far cells and blocks carry an inside/outside flag
+CACHE_VERSION = 9  # 5-8: far cells and blocks carry an inside/outside flag; 9: candidate distances
 UNITS = {"mm": 1e-3, "m": 1.0}
 BUILTIN = ("straight", "curved", "stenosis", "carotid_bifurcation", "aortic_arch", "tortuous_vein")
 _LIBRARY = Path(__file__).resolve().parent.parent / "meshes"
