@@ -317,3 +317,63 @@ def append_planes(p, radius, lag_normal, elem, s, point, normal, t1, t2, gap, su
         for c in range(3):
             o_pt[j, c], o_n[j, c], o_t1[j, c], o_t2[j, c] = x_point[i, c], x_normal[i, c], xt1[i, c], xt2[i, c]
     return o_elem, o_s, o_pt, o_n, o_t1, o_t2, o_gap, o_sub, o_lag, o_fric
+
+
+# ---------------------------------------------------------------------- step bookkeeping
+
+
+@njit(cache=True, error_model="numpy")
+def predictor_closes_gap(elem, s, normal, gap0, off, v, dt, dp0):
+    """Whether advancing every node by dt v (node 0 by dp0 instead) would close some constraint's
+    gap (measured from its barrier origin) by half or more."""
+    for c in range(elem.shape[0]):
+        i = elem[c]
+        dg = 0.0
+        for a in range(3):
+            di = dp0[a] if i == 0 else dt * v[i, a]
+            dj = dt * v[i + 1, a]
+            dg += normal[c, a] * ((1.0 - s[c]) * di + s[c] * dj)
+        g = gap0[c] - off[c]
+        if g + dg <= 0.5 * g:
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
+def accumulate_slots(out, sub, force):
+    """out[:] = 0, then the normal force (force[:, 0]) of every constraint summed into its slot."""
+    out[:] = 0.0
+    for c in range(sub.shape[0]):
+        out[sub[c]] += force[c, 0]
+
+
+@njit(cache=True, error_model="numpy")
+def active_contacts(elem, s, point, normal, t1, t2, force):
+    """The constraints carrying a normal force: nearest node, element, parameter, wall point,
+    normal, total force (normal + friction), normal force, friction force (world, N)."""
+    k = 0
+    for c in range(elem.shape[0]):
+        k += force[c, 0] > 0.0
+    node = np.empty(k, np.int32)
+    seg = np.empty(k, np.int32)
+    sp = np.empty(k)
+    pt = np.empty((k, 3))
+    nrm = np.empty((k, 3))
+    tot = np.empty((k, 3))
+    fn = np.empty(k)
+    ft = np.empty((k, 3))
+    i = 0
+    for c in range(elem.shape[0]):
+        if not force[c, 0] > 0.0:
+            continue
+        seg[i] = elem[c]
+        sp[i] = s[c]
+        node[i] = elem[c] + (1 if s[c] >= 0.5 else 0)
+        fn[i] = force[c, 0]
+        for a in range(3):
+            pt[i, a] = point[c, a]
+            nrm[i, a] = normal[c, a]
+            ft[i, a] = force[c, 1] * t1[c, a] + force[c, 2] * t2[c, a]
+            tot[i, a] = fn[i] * normal[c, a] + ft[i, a]
+        i += 1
+    return node, seg, sp, pt, nrm, tot, fn, ft

@@ -463,12 +463,8 @@ class Simulation:
         if static:
             return
         dt, c = self.dt, self._cset
-        if c.size:
-            d = dt * s.v
-            d[0] = g.p[0] - s.p[0]
-            dg = np.einsum("ij,ij->i", c.normal, (1.0 - c.s)[:, None] * d[c.elem] + c.s[:, None] * d[c.elem + 1])
-            if np.any(c.gap0 - c.off + dg <= 0.5 * (c.gap0 - c.off)):
-                return  # the predictor would close a gap: start at rest
+        if c.size and DK.predictor_closes_gap(c.elem, c.s, c.normal, c.gap0, c.off, s.v, dt, g.p[0] - s.p[0]):
+            return  # the predictor would close a gap: start at rest
         dq6 = self._ws.tmp.reshape(-1, 6)
         dq6[:, 0:3] = dt * s.v
         dq6[:, 3:6] = dt * s.w
@@ -521,9 +517,7 @@ class Simulation:
         ws, c, s = self._ws, self._cset, self.state
         self._base_wrench = (ws.resid[0:3].copy(), s.R[0] @ ws.resid[3:6])
         self._internal = np.concatenate([ws.nm, ws.mm], axis=1)
-        self._lag_normal[:] = 0.0
-        if c.size:
-            np.add.at(self._lag_normal, c.sub, c.force[:, 0])  # the sub-capsule's total over its planes
+        DK.accumulate_slots(self._lag_normal, c.sub, c.force)  # the sub-capsule's total over its planes
         self._contacts = self._make_contacts()
         self.stats.active_contacts = len(self._contacts)
         self.stats.constraints = c.size
@@ -748,16 +742,9 @@ class Simulation:
 
     def _make_contacts(self) -> Contacts:
         c = self._cset
-        act = np.nonzero(c.force[:, 0] > 0.0)[0] if c.size else np.zeros(0, np.int64)
-        if act.size == 0:
+        if c.size == 0:
             return self._empty_contacts()
-        seg, s = c.elem[act].astype(np.int32), c.s[act]
-        node = (seg + (s >= 0.5)).astype(np.int32)
-        fn = c.force[act, 0]
-        ft = c.force[act, 1:2] * c.t1[act] + c.force[act, 2:3] * c.t2[act]
-        normal = c.normal[act]
-        return Contacts(node, seg, s.copy(), c.point[act].copy(), normal.copy(), fn[:, None] * normal + ft,
-                        fn.copy(), ft)
+        return Contacts(*DK.active_contacts(c.elem, c.s, c.point, c.normal, c.t1, c.t2, c.force))
 
     def node_positions(self) -> np.ndarray:
         """(n, 3) m, world frame; node 0 is at the gripper."""
