@@ -38,6 +38,8 @@ class Bridge:
         self.core = GatewayCore(self.dev, GatewayParams())
         self.f_W = f_W
         self.stop = threading.Event()
+        self.last_reply = 0.0  # time.monotonic() just before the bridge's latest reply
+        self.dev.on_reading(self._replying)
         self.dev.open()
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
@@ -48,12 +50,17 @@ class Bridge:
             self.core.on_force(self.f_W, now)
             self.core.render(now)
 
+    def _replying(self) -> None:
+        self.last_reply = time.monotonic()
+
     def kill(self) -> float:
-        """Stop answering without a goodbye packet (like a crashed gateway); return the time."""
+        """Stop answering without a goodbye packet (like a crashed gateway); return the time of the
+        last reply the client got (the client's hold starts there: on a loaded machine the
+        receiver thread can stall tens of milliseconds before the close takes effect)."""
         self.stop.set()
         self.thread.join()
         self.dev.close(farewell=False)
-        return time.monotonic()
+        return self.last_reply
 
 
 def start_client(binary: Path, tmp: Path, port: int, *extra: str) -> tuple[subprocess.Popen[str], Path]:
