@@ -1,5 +1,6 @@
-"""Compiled glue of `Simulation._detect`: the detection rows, their Verlet skin, the constraint
-selection and the facet-neighbour probes, around the vessel's own (compiled) queries.
+"""Compiled glue of `Simulation`: the detection rows, their Verlet skin, the constraint selection
+and the facet-neighbour probes around the vessel's own (compiled) queries; and the step's
+bookkeeping (the predictor's gap test, per-slot force totals, the active-contact outputs).
 
 Rows (R = 2 k m + 1 for k tested elements of m sub-capsules each): rows 0..km-1 are the
 sub-capsules (the wall answers the witness point where each is closest), rows km..2km-1 the fixed
@@ -20,8 +21,9 @@ from numba import njit
 
 from sim_core.contact import _tangent_basis
 
-__all__ = ["capsule_rows", "skin_update", "skin_store", "select_rows", "neighbour_probes",
-           "neighbour_planes", "plane_gaps", "append_planes"]
+__all__ = ["capsule_rows", "behind_inlet", "skin_update", "skin_store", "select_rows", "neighbour_probes",
+           "neighbour_planes", "plane_gaps", "append_planes", "predictor_closes_gap", "accumulate_slots",
+           "active_contacts"]
 
 
 @njit(cache=True, error_model="numpy")
