@@ -6,9 +6,16 @@ Subscribes:
     ``physics/catheter_state`` (CatheterState) — latest node positions, for the application point;
     ``gateway/force_command`` and ``viewer/force_command`` (ForceHandlingCommand) — mode/grouping.
 Publishes:
-    ``forces/haptic_force`` (HapticForce) — exactly one per ContactForces, with its ``step`` and
+    ``forces/haptic_force`` (HapticForce) — one per ContactForces, with its ``step`` and
     ``sim_time``; ``forces/status`` (ServiceStatus) with ``info``: steps, held_for_wrench,
-    missing_wrench, ignored_commands, bad_contacts, mode, grouping. ContactForces that
+    missing_wrench, ignored_commands, bad_contacts, mode, grouping, haptic_force_N (|latest
+    rendered force|), max_haptic_force_N, stale_steps.
+
+Clocks: in lockstep every ContactForces is answered as it arrives. In realtime the wrench and
+contact streams are polled every 0.5 ms (`POLL_HZ`) and only the newest waiting ContactForces is
+rendered: when the machine is too busy for this service to keep up, older steps are skipped
+(counted in ``stale_steps``) instead of queueing up (on a loaded 2-core machine that queue had
+held the rendered force 100+ ms behind the physics). ContactForces that
     `handle_forces` rejects (a node index out of range, NaN) are rendered as no force.
 
 What is rendered (world frame W, N): `sim_core.handle_forces` with the scene's ``[forces]``
@@ -56,6 +63,8 @@ from sim_core.forces import GROUPING_MODELS, MODES
 __all__ = ["WRENCH_HISTORY", "ForcesConfigError", "ForcesParams", "ForcesService", "HapticRenderer",
            "Rendered", "StepPairer", "build_parser", "main", "point_at_node"]
 
+#: realtime: how often the wrench and contact streams are polled, Hz
+POLL_HZ = 2000.0
 _NO_NODE = np.zeros(0, dtype=np.int32)
 _NO_FORCE = np.zeros((0, 3))
 
@@ -92,9 +101,16 @@ class ForcesService(Service):
         self._steps = 0
         self._ignored = 0
         self._bad_steps = 0
+        self._force_N = self._max_force_N = 0.0  # |rendered force|: latest, largest (for the status)
         self.pub = self.publisher("haptic_force", HapticForce, qos="realtime")
-        self.subscribe("physics", "base_wrench", BaseWrench, self._on_wrench, qos="realtime")
-        self.subscribe("physics", "contacts", ContactForces, self._on_contacts, qos="realtime")
+        polled = self.clock == "realtime"  # realtime: the newest step wins (module docstring)
+        self._inbox: list[ContactForces] = []
+        self._stale = 0
+        self._wrench_sub = self.subscribe("physics", "base_wrench", BaseWrench, self._on_wrench, qos="realtime",
+                                          polled=polled)
+        self._contacts_sub = self.subscribe("physics", "contacts", ContactForces,
+                                            self._inbox.append if polled else self._on_contacts,
+                                            qos="realtime", polled=polled)
         self.subscribe("physics", "catheter_state", CatheterState, self._on_state, qos="data")
         for source in ("gateway", "viewer"):
             self.subscribe(source, "force_command", ForceHandlingCommand, self._on_command)
@@ -112,6 +128,23 @@ class ForcesService(Service):
         with self._lock:
             for contacts, base in self.pairer.add_contacts(msg, self.renderer.needs_base):
                 self._publish(contacts, base)
+
+    def loop(self) -> None:
+        if self.clock == "lockstep":
+            self.stop_event.wait()
+        else:
+            self.rate_loop(POLL_HZ, self._poll)
+
+    def _poll(self) -> None:
+        """Realtime: the waiting wrenches (in order: they pair and may release a held step), then
+        only the newest waiting ContactForces."""
+        self._wrench_sub.poll()
+        self._contacts_sub.poll()
+        if self._inbox:
+            newest = self._inbox[-1]
+            self._stale += len(self._inbox) - 1
+            self._inbox.clear()
+            self._on_contacts(newest)
 
     def _on_state(self, msg: CatheterState) -> None:
         with self._lock:
@@ -139,6 +172,8 @@ class ForcesService(Service):
                 self.log.warning("step %d rendered as no force (%d so far): %s", msg.step, self._bad_steps, exc)
             out = self.renderer.render(msg.sim_time, _NO_NODE, _NO_FORCE, max(msg.n_nodes, 1), None)
         self._steps += 1
+        self._force_N = float(np.linalg.norm(out.force_W))
+        self._max_force_N = max(self._max_force_N, self._force_N)
         self.pub.put(HapticForce(
             step=msg.step, sim_time=msg.sim_time, trace_ns=msg.trace_ns, force_W=to_array(out.force_W), node=out.node,
             p_W=to_array(out.p_W), mode=out.mode, grouping=out.grouping, blending=out.blending))
@@ -155,6 +190,9 @@ class ForcesService(Service):
                 "bad_contacts": float(self._bad_steps),
                 "mode": float(self.renderer.mode),
                 "grouping": float(self.renderer.grouping),
+                "haptic_force_N": self._force_N,
+                "max_haptic_force_N": self._max_force_N,
+                "stale_steps": float(self._stale),
             }
 
 

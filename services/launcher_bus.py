@@ -1,7 +1,10 @@
-"""The launcher's own view of the bus: liveliness, status, haptic force, catheter state.
+"""The launcher's own view of the bus: liveliness, status, catheter state.
 
 It is an observer only: it publishes nothing, so the stack behaves the same with or
-without it (a user may start services by hand).
+without it (a user may start services by hand). It subscribes to no per-step topic: the
+haptic force of the status line comes from the forces service's 1 Hz status (one more
+subscriber of ``forces/haptic_force`` cost a delivery per physics step, ~0.1 ms of CPU each
+on a 2-core machine the 1 kHz chain already fills).
 """
 from __future__ import annotations
 
@@ -10,7 +13,7 @@ import time
 
 import numpy as np
 
-from protocol import CatheterState, HapticForce, ServiceStatus, keys
+from protocol import CatheterState, ServiceStatus, keys
 from services.runtime import LivelinessWatcher, Subscriber, open_session
 
 
@@ -23,13 +26,9 @@ class Bus:
         self._changed = threading.Condition()
         self.watcher = LivelinessWatcher(self.session, sim_id, on_change=self._on_change)
         self.status: dict[str, ServiceStatus] = {}
-        self.haptic: HapticForce | None = None
         self.catheter: CatheterState | None = None
-        self.max_haptic_N = 0.0
         self._subs = [Subscriber(self.session, keys.status(sim_id, name), ServiceStatus, self._on_status)
                       for name in services]
-        self._subs.append(Subscriber(self.session, keys.topic(sim_id, "forces", "haptic_force"),
-                                     HapticForce, self._on_haptic))
         self._subs.append(Subscriber(self.session, keys.topic(sim_id, "physics", "catheter_state"),
                                      CatheterState, self._on_catheter))
 
@@ -40,10 +39,6 @@ class Bus:
 
     def _on_status(self, msg: ServiceStatus) -> None:
         self.status[msg.service] = msg
-
-    def _on_haptic(self, msg: HapticForce) -> None:
-        self.haptic = msg
-        self.max_haptic_N = max(self.max_haptic_N, float(np.linalg.norm(msg.force_W.numpy())))
 
     def _on_catheter(self, msg: CatheterState) -> None:
         self.catheter = msg
@@ -66,11 +61,11 @@ class Bus:
         rate = self.info("physics", "step_rate_hz", 0.0)
         rtf = self.info("physics", "real_time_factor", 0.0)
         contacts = self.info("physics", "contacts", 0.0)
-        f = self.haptic.force_W.numpy() if self.haptic is not None else np.zeros(3)
+        f = self.info("forces", "haptic_force_N", 0.0)
         latency = self.info("gateway", "e2e_latency_ms_median")
         lat = f"{latency:5.2f} ms" if np.isfinite(latency) else "  n/a  "
         return (f"t={t:7.3f} s  steps/s={rate:7.0f}  RTF={rtf:4.2f}  contacts={contacts:4.0f}  "
-                f"|F|={np.linalg.norm(f):6.3f} N  e2e={lat}")
+                f"|F|={f:6.3f} N  e2e={lat}")
 
     def close(self) -> None:
         for sub in self._subs:

@@ -187,7 +187,11 @@ def test_haptic_force_per_step_mode_switch_and_blend(bus: Bus) -> None:
     assert msg is not None and math.isnan(msg.node)
     np.testing.assert_array_equal(msg.force_W.numpy(), np.zeros(3))
     assert np.isfinite(msg.p_W.numpy()).all()
-    assert bus.status.wait(lambda s: s.info.get("bad_contacts") == 1.0, timeout=5.0) is not None
+    st = bus.status.wait(lambda s: s.info.get("bad_contacts") == 1.0, timeout=5.0)
+    assert st is not None
+    # the status carries |latest rendered force| (the launcher's status line) and the largest one
+    assert st.info["haptic_force_N"] == 0.0
+    assert st.info["max_haptic_force_N"] >= max(np.linalg.norm(f1), np.linalg.norm(f3), math.hypot(0.9, 0.0)) - 1e-12
 
     # --- exactly one HapticForce per ContactForces: nothing else arrived
     assert bus.haptic.wait(timeout=0.3) is None
