@@ -64,14 +64,23 @@ def insertion(depth: float, subdivisions: int) -> dict:
     return out
 
 
-def node_ratio(steps: int) -> dict:
-    """Free-hanging catheter stepping cost, 400 vs 100 nodes."""
-    res = {}
-    for n in (100, 400):
-        sim = Simulation(CatheterParams(n_nodes=n))
+def node_ratio(steps: int, block: int = 50) -> dict:
+    """Free-hanging catheter stepping cost, 400 vs 100 nodes. The two simulations are stepped in
+    alternating blocks of ``block`` steps, so that a change in the machine's speed during the run
+    (a shared machine) hits both alike instead of one of them."""
+    sims = {n: Simulation(CatheterParams(n_nodes=n)) for n in (100, 400)}
+    parts: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {100: [], 400: []}
+    for sim in sims.values():
         sim.step(2)
-        wall, cpu, _, _ = _timed_steps(sim, steps)
-        res[n] = _summary(wall, cpu)
+    done = 0
+    while done < steps:
+        k = min(block, steps - done)
+        for n, sim in sims.items():
+            wall, cpu, _, _ = _timed_steps(sim, k)
+            parts[n].append((wall, cpu))
+        done += k
+    res = {n: _summary(np.concatenate([w for w, _ in parts[n]]), np.concatenate([c for _, c in parts[n]]))
+           for n in sims}
     return {"n100": res[100], "n400": res[400],
             "ratio_wall": res[400]["median_wall_s"] / res[100]["median_wall_s"],
             "ratio_cpu": res[400]["median_cpu_s"] / res[100]["median_cpu_s"]}
