@@ -21,6 +21,7 @@ class RateLoop:
         ticks: calls made; overruns: periods skipped.
         index: deadline index k of the current/last call (``ticks - 1 + overruns``).
         tick_time: ``time.perf_counter()`` at the wake-up of the current/last call, s.
+        start_time: ``time.perf_counter()`` when `run` started: deadline k is start_time + k / hz.
     """
 
     def __init__(self, hz: float, fn: Callable[[], bool | None], stop_event: threading.Event,
@@ -35,6 +36,7 @@ class RateLoop:
         self.overruns = 0
         self.index = 0
         self.tick_time = 0.0
+        self.start_time = 0.0
 
     @property
     def rate_hz(self) -> float:
@@ -57,7 +59,7 @@ class RateLoop:
 
     def run(self) -> None:
         """Run until stopped; call from the thread that should execute ``fn``."""
-        t0 = time.perf_counter()
+        t0 = self.start_time = time.perf_counter()
         k, last = 0, t0
         while not self.stop_event.is_set():
             if not self._sleep_until(t0 + k * self.period_s):

@@ -45,7 +45,9 @@ def test_rate_loop_keeps_absolute_deadlines():
     hz, n = 200.0, 100
     # one 3 ms stall (< one 5 ms period) at tick 10: a relative-sleep loop would shift every later tick by 3 ms
     loop, t, k = _run_ticks(hz, n, stall_at=10, stall_s=3e-3)
-    lateness = (t - t[0]) - k / hz  # each call vs its absolute deadline t0 + k/hz
+    # each call vs its absolute deadline start + k/hz (the loop's own start: measured from the first
+    # call instead, a first call the machine delayed made every later one look early)
+    lateness = t - (loop.start_time + k / hz)
     assert np.all(lateness > -1e-4)  # never early
     assert np.median(lateness[10:]) < 1e-3  # no drift (median: the machine is shared, single ticks may be late)
     assert k[0] == 0 and np.all(np.diff(k) >= 1) and k[-1] == n - 1 + loop.overruns
