@@ -106,11 +106,9 @@ class ForcesService(Service):
         polled = self.clock == "realtime"  # realtime: the newest step wins (module docstring)
         self._inbox: list[ContactForces] = []
         self._stale = 0
-        self._wrench_sub = self.subscribe("physics", "base_wrench", BaseWrench, self._on_wrench, qos="realtime",
-                                          polled=polled)
-        self._contacts_sub = self.subscribe("physics", "contacts", ContactForces,
-                                            self._inbox.append if polled else self._on_contacts,
-                                            qos="realtime", polled=polled)
+        self.subscribe("physics", "base_wrench", BaseWrench, self._on_wrench, qos="realtime", polled=polled)
+        self.subscribe("physics", "contacts", ContactForces, self._inbox.append if polled else self._on_contacts,
+                       qos="realtime", polled=polled)
         self.subscribe("physics", "catheter_state", CatheterState, self._on_state, qos="data")
         for source in ("gateway", "viewer"):
             self.subscribe(source, "force_command", ForceHandlingCommand, self._on_command)
@@ -138,8 +136,7 @@ class ForcesService(Service):
     def _poll(self) -> None:
         """Realtime: the waiting wrenches (in order: they pair and may release a held step), then
         only the newest waiting ContactForces."""
-        self._wrench_sub.poll()
-        self._contacts_sub.poll()
+        self.poll_inputs()  # in subscription order: the wrenches first
         if self._inbox:
             newest = self._inbox[-1]
             self._stale += len(self._inbox) - 1

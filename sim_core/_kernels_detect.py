@@ -111,6 +111,29 @@ def skin_store(idx, q_clear, q_t, q_point, q_normal, clear, t, point, normal, ac
 
 
 @njit(cache=True, error_model="numpy")
+def _centreline(p, e, s, out):
+    """out = the centreline point at parameter s of element e."""
+    for c in range(3):
+        out[c] = (1.0 - s) * p[e, c] + s * p[e + 1, c]
+
+
+@njit(cache=True, error_model="numpy")
+def _element_axis(p, e, out):
+    """out = the unit axis of element e (node e to node e + 1)."""
+    dx, dy, dz = p[e + 1, 0] - p[e, 0], p[e + 1, 1] - p[e, 1], p[e + 1, 2] - p[e, 2]
+    ln = math.sqrt(dx * dx + dy * dy + dz * dz)
+    out[0], out[1], out[2] = dx / ln, dy / ln, dz / ln
+
+
+@njit(cache=True, error_model="numpy")
+def _plane_gap(x, point, normal, radius):
+    """Clearance (m) of a catheter surface around centreline point x from the plane through
+    ``point`` (3,) with inward ``normal`` (3,)."""
+    return (normal[0] * (x[0] - point[0]) + normal[1] * (x[1] - point[1])
+            + normal[2] * (x[2] - point[2])) - radius
+
+
+@njit(cache=True, error_model="numpy")
 def select_rows(p, clear, t, point, normal, row_e, row_sa, row_slot, n_cap, m, cdist, lag_normal):
     """Rows closer than ``cdist`` become constraints: their element, parameter along the element
     (sa + t / m for a sub-capsule's witness), wall point, normal, contact frame, clearance, slot and
@@ -139,9 +162,7 @@ def select_rows(p, clear, t, point, normal, row_e, row_sa, row_slot, n_cap, m, c
         e = row_e[r]
         elem[i] = e
         s[i] = row_sa[r] + t[r] / m if r < n_cap else row_sa[r]
-        dx, dy, dz = p[e + 1, 0] - p[e, 0], p[e + 1, 1] - p[e, 1], p[e + 1, 2] - p[e, 2]
-        ln = math.sqrt(dx * dx + dy * dy + dz * dz)
-        axis[i, 0], axis[i, 1], axis[i, 2] = dx / ln, dy / ln, dz / ln
+        _element_axis(p, e, axis[i])
         for c in range(3):
             pt[i, c] = point[r, c]
             nrm[i, c] = normal[r, c]
@@ -156,12 +177,6 @@ def select_rows(p, clear, t, point, normal, row_e, row_sa, row_slot, n_cap, m, c
 
 
 @njit(cache=True, error_model="numpy")
-def _centreline(p, e, s, out):
-    for c in range(3):
-        out[c] = (1.0 - s) * p[e, c] + s * p[e + 1, c]
-
-
-@njit(cache=True, error_model="numpy")
 def plane_gaps(p, elem, s, point, normal, radius):
     """Clearance (m) of the catheter surface at the centreline points (elem, s) from the planes
     through ``point`` with inward ``normal``."""
@@ -169,8 +184,7 @@ def plane_gaps(p, elem, s, point, normal, radius):
     x = np.empty(3)
     for i in range(elem.shape[0]):
         _centreline(p, elem[i], s[i], x)
-        out[i] = (normal[i, 0] * (x[0] - point[i, 0]) + normal[i, 1] * (x[1] - point[i, 1])
-                  + normal[i, 2] * (x[2] - point[i, 2])) - radius
+        out[i] = _plane_gap(x, point[i], normal[i], radius)
     return out
 
 
@@ -202,10 +216,7 @@ def neighbour_probes(p, elem, s, normal, gap, max_gap, probe, p_in, d, behind_li
     axis = np.empty((nn, 3))
     nrm = np.empty((nn, 3))
     for j in range(nn):
-        e = elem[near[j]]
-        dx, dy, dz = p[e + 1, 0] - p[e, 0], p[e + 1, 1] - p[e, 1], p[e + 1, 2] - p[e, 2]
-        ln = math.sqrt(dx * dx + dy * dy + dz * dz)
-        axis[j, 0], axis[j, 1], axis[j, 2] = dx / ln, dy / ln, dz / ln
+        _element_axis(p, elem[near[j]], axis[j])
         for c in range(3):
             nrm[j, c] = normal[near[j], c]
     u1 = np.empty((nn, 3))
@@ -260,14 +271,12 @@ def neighbour_planes(p, elem, s, normal, sub, near, q_normal, q_closest, cos_sam
     i = 0
     for k in range(nn):
         c = near[k]
+        _centreline(p, elem[c], s[c], x)
         for j in range(4):
             if not new[j, k]:
                 continue
             r = j * nn + k
-            _centreline(p, elem[c], s[c], x)
-            g = (q_normal[r, 0] * (x[0] - q_closest[r, 0]) + q_normal[r, 1] * (x[1] - q_closest[r, 1])
-                 + q_normal[r, 2] * (x[2] - q_closest[r, 2])) - radius
-            if not g < max_plane_gap:  # not the local wall
+            if not _plane_gap(x, q_closest[r], q_normal[r], radius) < max_plane_gap:  # not the local wall
                 continue
             o_elem[i] = elem[c]
             o_s[i] = s[c]
@@ -303,10 +312,7 @@ def append_planes(p, radius, lag_normal, elem, s, point, normal, t1, t2, gap, su
             o_pt[i, c], o_n[i, c], o_t1[i, c], o_t2[i, c] = point[i, c], normal[i, c], t1[i, c], t2[i, c]
     axis = np.empty((k1, 3))
     for i in range(k1):
-        e = x_elem[i]
-        dx, dy, dz = p[e + 1, 0] - p[e, 0], p[e + 1, 1] - p[e, 1], p[e + 1, 2] - p[e, 2]
-        ln = math.sqrt(dx * dx + dy * dy + dz * dz)
-        axis[i, 0], axis[i, 1], axis[i, 2] = dx / ln, dy / ln, dz / ln
+        _element_axis(p, x_elem[i], axis[i])
     xt1 = np.empty((k1, 3))
     xt2 = np.empty((k1, 3))
     _tangent_basis(x_normal, axis, xt1, xt2)
