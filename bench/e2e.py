@@ -12,6 +12,10 @@ services' ``ServiceStatus`` at the end of the run; the latency percentiles cover
 
     .venv/bin/python bench/e2e.py [--duration 30] [--no-fmu] [--e2e-window 500] [--hops]
 
+Before the stack starts, ``machine_floor_before_start`` measures what the machine alone does to a
+1 kHz loop (wake-up lateness of a 1 ms sleep loop, the CPU a wake-up costs, gaps in a busy loop):
+on a shared virtual machine this floor can exceed the latency target by itself.
+
 ``--hops`` also subscribes to every topic of the chain and reports, per topic, the age of the
 device sample a message descends from when it was published (``stamp_ns - trace_ns``; all stamps
 are CLOCK_MONOTONIC of this host): where along the chain the latency accumulates. The extra
@@ -68,6 +72,37 @@ def hop_ages(msgs: list) -> dict[str, float] | None:
             "max_ms": float(age.max())}
 
 
+def machine_floor(seconds: float = 3.0) -> dict[str, float]:
+    """What this machine's scheduler alone does to a 1 kHz loop, with nothing else running.
+
+    A thread sleeping to absolute 1 ms deadlines: how late it wakes (median / p99 / max) and the CPU
+    each wake-up costs; and a thread that never sleeps: the gaps in which it did not run (the host
+    or kernel took the core). The stack's latency percentiles cannot be better than this floor."""
+    n = int(seconds * 1000)
+    late = np.empty(n)
+    c0, nxt = time.process_time(), time.perf_counter()
+    for k in range(n):
+        nxt += 1e-3
+        d = nxt - time.perf_counter()
+        if d > 0:
+            time.sleep(d)
+        late[k] = time.perf_counter() - nxt
+    cpu_per_wake = (time.process_time() - c0) / n
+    gaps: list[float] = []
+    t0 = last = time.perf_counter()
+    while last - t0 < 1.0:
+        now = time.perf_counter()
+        if now - last > 2e-4:
+            gaps.append(now - last)
+        last = now
+    return {"sleep_1ms_lateness_ms_median": float(np.median(late) * 1e3),
+            "sleep_1ms_lateness_ms_p99": float(np.percentile(late, 99) * 1e3),
+            "sleep_1ms_lateness_ms_max": float(late.max() * 1e3),
+            "cpu_per_wakeup_us": cpu_per_wake * 1e6,
+            "busy_loop_gaps_over_1ms_per_s": int(sum(g > 1e-3 for g in gaps)),
+            "busy_loop_largest_gap_ms": float(max(gaps, default=0.0) * 1e3)}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=30.0, help="measured seconds (default 30)")
@@ -78,6 +113,7 @@ def main() -> int:
     ap.add_argument("--hops", action="store_true",
                     help="also report the device sample's age at every topic of the chain (see above)")
     args = ap.parse_args()
+    floor = machine_floor()
     tmp = Path(tempfile.mkdtemp(prefix="cathlab-e2e-"))
     binary = build(out_dir=tmp / "client")
     port = free_udp_port()
@@ -136,6 +172,7 @@ def main() -> int:
         "physics_real_time_factor_median": rtf[len(rtf) // 2] if rtf else None,
         "physics_step_ms_median": step_ms[len(step_ms) // 2] if step_ms else None,
         "targets": {"e2e_latency_ms_p99": 5.0, "physics_real_time_factor": 1.0},
+        "machine_floor_before_start": floor,
     }
     if args.hops:
         result["sample_age_at_publication"] = hop_figures
