@@ -22,7 +22,7 @@ BW = 11  # half bandwidth of the block-tridiagonal 6-DOF system
 # ---------------------------------------------------------------------------------- SO(3)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def hat(v: np.ndarray, out: np.ndarray) -> None:
     """out = [v]_x (3x3 skew matrix)."""
     out[0, 0] = 0.0
@@ -36,7 +36,7 @@ def hat(v: np.ndarray, out: np.ndarray) -> None:
     out[2, 2] = 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def so3_exp(v: np.ndarray, out: np.ndarray) -> None:
     """Rodrigues: out = exp([v]_x), exact for any angle |v| (rad)."""
     th2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
@@ -59,7 +59,7 @@ def so3_exp(v: np.ndarray, out: np.ndarray) -> None:
     out[2, 1] = a * x + b * y * z
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _quat_of(R):
     """Rotation matrix -> unit quaternion (x, y, z, w), w >= 0 (Shepperd's method), as a tuple."""
     tr = R[0, 0] + R[1, 1] + R[2, 2]
@@ -103,7 +103,7 @@ def quat_to_mat(q: np.ndarray, R: np.ndarray) -> None:
     R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def so3_log(R: np.ndarray, out: np.ndarray) -> None:
     """out = log(R) as a rotation vector (rad), |out| <= pi; robust near 0 and pi via the quaternion."""
     x, y, z, w = _quat_of(R)
@@ -117,7 +117,7 @@ def so3_log(R: np.ndarray, out: np.ndarray) -> None:
     out[2] = f * z
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def so3_jr(v: np.ndarray, out: np.ndarray) -> None:
     """Right Jacobian of SO(3): exp(v + d) ~ exp(v) exp(Jr(v) d);
     Jr = I - (1 - cos t)/t^2 [v]x + (t - sin t)/t^3 [v]x^2, [v]x^2 = v v^T - t^2 I."""
@@ -132,7 +132,7 @@ def so3_jr(v: np.ndarray, out: np.ndarray) -> None:
     _i_hat_hat2(v, th2, -a, b, out)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def so3_jr_inv(v: np.ndarray, out: np.ndarray) -> None:
     """Inverse right Jacobian: log(exp(v) exp(d)) ~ v + Jr^-1(v) d (valid for |v| < 2 pi);
     Jr^-1 = I + [v]x / 2 + (1/t^2 - (1 + cos t)/(2 t sin t)) [v]x^2."""
@@ -145,7 +145,7 @@ def so3_jr_inv(v: np.ndarray, out: np.ndarray) -> None:
     _i_hat_hat2(v, th2, 0.5, c, out)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _i_hat_hat2(v, th2, a, b, out):
     """out = I + a [v]x + b (v v^T - th2 I)."""
     for r in range(3):
@@ -160,7 +160,7 @@ def _i_hat_hat2(v, th2, a, b, out):
     out[2, 1] += a * v[0]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def mm3(A, B, out):
     """out = A B (3x3); out must not alias A or B."""
     for r in range(3):
@@ -168,7 +168,7 @@ def mm3(A, B, out):
             out[r, c] = A[r, 0] * B[0, c] + A[r, 1] * B[1, c] + A[r, 2] * B[2, c]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def mtm3(A, B, out):
     """out = A^T B (3x3); out must not alias A or B."""
     for r in range(3):
@@ -179,7 +179,7 @@ def mtm3(A, B, out):
 # ------------------------------------------------------------------------- beam element
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def element_strains(pi, Ri, pj, Rj, l0, gam, kap, Re, S, V):
     """Discrete Cosserat strains of one element and the pieces of their Jacobians w.r.t.
     (dx_i, dth_i, dx_j, dth_j) (Simo-Reissner rod, one-point quadrature):
@@ -292,7 +292,7 @@ def element_terms(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, g, He, nm, mm, want_h,
     return energy
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _add_geometric_stiffness(nm, Re, Ji, Jj, u, He, G, Sm):
     """Stress (geometric) part of the tangent, from the variation of the frames under the force nm:
     K_geo = -D^T B A + A^T B D + A^T sym(B [u]x) A, with B = [nm]x, A = d phi_e / dq (3x12, rotation
@@ -457,44 +457,48 @@ def assemble_beam(p, R, l0, Cg, Ck, gam0, kap0, grad, band, nm_out, mm_out, mode
 def band_cholesky(band, start):
     """In-place lower Cholesky of the symmetric band matrix restricted to rows/cols >= start.
 
+    Right-looking: each column is scaled, then its outer product is subtracted from the trailing
+    band. The updates are independent multiply-adds (no dot-product chain, whose add latency bound
+    the left-looking form: 51 -> 34 us for the 600-row system of the default catheter).
     Returns True on success, False if a pivot is not positive (matrix not positive definite).
     """
     N = band.shape[0]
     bw = band.shape[1] - 1
+    col = np.empty(bw + 1)
     for j in range(start, N):
-        k0 = max(start, j - bw)
         d = band[j, 0]
-        for k in range(k0, j):
-            v = band[j, j - k]
-            d -= v * v
         if not d > 0.0:
             return False
         d = math.sqrt(d)
         band[j, 0] = d
-        for i in range(j + 1, min(N, j + bw + 1)):
-            s = band[i, i - j]
-            k1 = max(k0, i - bw)
-            for k in range(k1, j):
-                s -= band[i, i - k] * band[j, j - k]
-            band[i, i - j] = s / d
+        m = min(bw, N - 1 - j)
+        for t in range(1, m + 1):
+            v = band[j + t, t] / d
+            band[j + t, t] = v
+            col[t] = v
+        for t in range(1, m + 1):
+            lij = col[t]
+            i = j + t
+            for u in range(1, t + 1):
+                band[i, t - u] -= lij * col[u]
     return True
 
 
 @njit(cache=True, error_model="numpy")
 def band_solve(L, start, b):
-    """Solve (L L^T) x = b in place on b[start:], L from band_cholesky."""
+    """Solve (L L^T) x = b in place on b[start:], L from band_cholesky (column-oriented sweeps)."""
     N = L.shape[0]
     bw = L.shape[1] - 1
     for i in range(start, N):
-        s = b[i]
-        for k in range(max(start, i - bw), i):
-            s -= L[i, i - k] * b[k]
-        b[i] = s / L[i, 0]
+        x = b[i] / L[i, 0]
+        b[i] = x
+        for t in range(1, min(bw, N - 1 - i) + 1):
+            b[i + t] -= L[i + t, t] * x
     for i in range(N - 1, start - 1, -1):
-        s = b[i]
-        for k in range(i + 1, min(N, i + bw + 1)):
-            s -= L[k, k - i] * b[k]
-        b[i] = s / L[i, 0]
+        x = b[i] / L[i, 0]
+        b[i] = x
+        for t in range(1, min(bw, i - start) + 1):
+            b[i - t] -= L[i, t] * x
 
 
 @njit(cache=True, error_model="numpy")

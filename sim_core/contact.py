@@ -95,7 +95,7 @@ def _tangent_basis(n, axis, t1, t2):
         t2[i, 2] = x * n[i, 1] - y * n[i, 0]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rows(R, i, j, s, e, nrm, r, row):
     """Jacobian row (12,) of the surface-point displacement along e for a contact on element (i, j)."""
     w0 = r * (e[1] * nrm[2] - e[2] * nrm[1])
@@ -108,7 +108,7 @@ def _rows(R, i, j, s, e, nrm, r, row):
         row[9 + k] = s * (R[j, 0, k] * w0 + R[j, 1, k] * w1 + R[j, 2, k] * w2)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _barrier(g, ghat):
     """b(g) = -(g - ghat)^2 ln(g / ghat) for 0 < g < ghat (else 0), and b', b''."""
     if g >= ghat:
@@ -118,7 +118,7 @@ def _barrier(g, ghat):
     return -d * d * lg, -2.0 * d * lg - d * d / g, -2.0 * lg - 4.0 * d / g + d * d / (g * g)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _friction(y, eps):
     """Smoothed Coulomb: potential f0(y), force factor f1(y) and f1'(y) for a slip length y (m)."""
     if y >= eps:
@@ -127,7 +127,7 @@ def _friction(y, eps):
         2.0 / eps - 2.0 * y / (eps * eps)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _surface_displacement(i, j, sc, n, radius, dxw, dthw, dp):
     """Displacement (m) of the catheter surface point -r n of a contact on element (i, j) at s."""
     r0 = (1.0 - sc) * dthw[i, 0] + sc * dthw[j, 0]

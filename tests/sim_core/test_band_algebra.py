@@ -1,0 +1,52 @@
+"""The banded kernels of the Newton loop against dense numpy linear algebra."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim_core import _kernels as K
+
+
+def random_spd_band(n_rows: int, bw: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A random symmetric positive definite band matrix: (lower band storage, dense)."""
+    rng = np.random.default_rng(seed)
+    dense = np.zeros((n_rows, n_rows))
+    for k in range(bw + 1):
+        v = rng.normal(size=n_rows - k)
+        dense += np.diag(v, -k) + (np.diag(v, k) if k else 0.0)
+    dense += np.eye(n_rows) * (np.abs(dense).sum(axis=1).max() + 1.0)  # diagonally dominant
+    band = np.zeros((n_rows, bw + 1))
+    for i in range(n_rows):
+        for k in range(min(bw, i) + 1):
+            band[i, k] = dense[i, i - k]
+    return band, dense
+
+
+@pytest.mark.parametrize("start", [0, 6])
+def test_band_cholesky_and_solve_match_dense(start: int) -> None:
+    band, dense = random_spd_band(120, K.BW, seed=3 + start)
+    b = np.random.default_rng(1).normal(size=120)
+    chol = band.copy()
+    assert K.band_cholesky(chol, start)
+    L = np.linalg.cholesky(dense[start:, start:])
+    for i in range(start, 120):
+        for k in range(min(K.BW, i - start) + 1):
+            assert chol[i, k] == pytest.approx(L[i - start, i - start - k], rel=1e-12, abs=1e-12)
+    x = b.copy()
+    K.band_solve(chol, start, x)
+    np.testing.assert_allclose(x[start:], np.linalg.solve(dense[start:, start:], b[start:]), rtol=1e-12, atol=1e-14)
+    np.testing.assert_array_equal(x[:start], b[:start])  # rows before start untouched
+
+
+def test_band_cholesky_rejects_an_indefinite_matrix() -> None:
+    band, _ = random_spd_band(60, K.BW, seed=5)
+    band[30, 0] = -1.0
+    assert not K.band_cholesky(band.copy(), 0)
+
+
+def test_band_matvec_matches_dense() -> None:
+    band, dense = random_spd_band(90, K.BW, seed=7)
+    x = np.random.default_rng(2).normal(size=90)
+    out = np.empty(90)
+    K.band_matvec(band, x, out)
+    np.testing.assert_allclose(out, dense @ x, rtol=1e-13, atol=1e-12)
