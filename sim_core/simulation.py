@@ -111,10 +111,12 @@ class StepStats:
 class _SolverSettings:
     max_iter: int = 10
     # a step has converged when Newton's next increment is below these (m, rad); convergence is
-    # quadratic by then, so the state is within ~1e-10 m of the step's solution (tighter tolerances
-    # cost one more iteration, ~16 % of a contact step, and moved the tip by < 0.1 um over 150 mm)
-    tol_x: float = 1e-7  # m, Newton increment
-    tol_r: float = 1e-5  # rad
+    # quadratic by then. Against a 1e-10 m solve of the same steps of the insertion bench (20 steps):
+    # 5e-7 m leaves <= 16 nm in the node positions, <= 13 mN in a contact force (of up to 4.9 N) and
+    # <= 0.08 mN in the base force; 1e-7 m left 0.3 nm / 0.03 mN / 0.002 mN for 0.56 more Newton
+    # iterations per contact step (4.41 vs 3.85 with >= 50 contacts, ~13 % of the solve)
+    tol_x: float = 5e-7  # m, Newton increment
+    tol_r: float = 5e-5  # rad
     max_rot_step: float = 0.5  # rad per iteration
     # m per Newton iteration in a vessel (a trust region): the step's minimiser is then the local one,
     # not a snap to another buckled shape that the line search would accept as an energy decrease
