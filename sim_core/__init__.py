@@ -5,7 +5,10 @@ re-exported lazily so that importing one part never pays for (or breaks on) anot
 """
 from __future__ import annotations
 
+import hashlib
 import importlib
+import os
+from pathlib import Path
 from typing import Any
 
 _EXPORTS: dict[str, str] = {
@@ -23,6 +26,50 @@ _EXPORTS: dict[str, str] = {
 }
 
 __all__ = sorted(_EXPORTS)
+
+#: modules whose numba kernels are cached on disk (``cache=True``) and call into one another
+_KERNEL_MODULES = ("_kernels.py", "_kernels_detect.py", "_kernels_geometry.py", "integrator.py",
+                   "contact.py", "analytic_vessels.py")
+
+
+def _drop_stale_kernel_cache(here: Path | None = None) -> bool:
+    """Delete numba's on-disk kernels of this package when any kernel module's source changed.
+
+    numba keys a cached function on its own file only; a kernel that inlines or calls one from
+    another module keeps the old callee's machine code after that module changes (an updated
+    checkout would silently run old physics). The stamp is a digest of all kernel sources; a
+    mismatch clears the cache once, and the kernels compile again on first use. A custom
+    NUMBA_CACHE_DIR is left alone. ``here``: the package directory (a test's copy). Returns True
+    if the cache was cleared.
+    """
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return False
+    here = Path(__file__).resolve().parent if here is None else here
+    digest = hashlib.sha256()
+    for name in _KERNEL_MODULES:
+        try:
+            digest.update((here / name).read_bytes())
+        except OSError:
+            return False
+    cache = here / "__pycache__"
+    stamp = cache / "kernels.stamp"
+    try:
+        if stamp.read_text() == digest.hexdigest():
+            return False
+    except OSError:
+        pass
+    try:
+        cache.mkdir(exist_ok=True)
+        for f in cache.iterdir():
+            if f.suffix in (".nbi", ".nbc"):
+                f.unlink(missing_ok=True)
+        stamp.write_text(digest.hexdigest())
+    except OSError:  # a read-only install: numba falls back to its own cache location
+        return False
+    return True
+
+
+_drop_stale_kernel_cache()
 
 
 def __getattr__(name: str) -> Any:
