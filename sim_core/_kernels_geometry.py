@@ -524,13 +524,14 @@ def query_capsules(a_W, b_W, radius, R, t, tri, plane, nfeat, rim, open_c, open_
         bx, by, bz = _to_mesh(b_W, R, t, i)
         sx, sy, sz = bx - ax, by - ay, bz - az
         L2 = sx * sx + sy * sy + sz * sz
-        ns = min(12, max(1, int(math.ceil(math.sqrt(L2) / max_step))) + 1)
+        # a degenerate capsule (a point: the rows at sub-capsule boundaries) takes one sample
+        ns = 1 if L2 == 0.0 else min(12, max(1, int(math.ceil(math.sqrt(L2) / max_step))) + 1)
         # Samples provably farther than tau from the wall may be upper bounds: such a capsule is
         # clear by more than refine_below even between samples (1-Lipschitz), see below.
-        tau = radius[i] + refine_below + 0.5 * math.sqrt(L2) / (ns - 1)
+        tau = radius[i] + refine_below + (0.5 * math.sqrt(L2) / (ns - 1) if ns > 1 else 0.0)
         n = 0
         for j in range(ns):
-            tt = j / (ns - 1)
+            tt = j / (ns - 1) if ns > 1 else 0.0
             if j == 0 and abs(ax - pbx) + abs(ay - pby) + abs(az - pbz) < 1e-12:
                 out[:] = prev[:]
             else:

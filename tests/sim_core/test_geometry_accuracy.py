@@ -201,3 +201,21 @@ def test_chained_capsules_equal_one_by_one() -> None:
         one = v.query_capsules(nodes[i:i + 1], nodes[i + 1:i + 2], 1e-3)
         assert one.clearance[0] == pytest.approx(chain.clearance[i], abs=1e-12)
     assert chain.clearance.min() < 0.6e-3  # the chain runs 0.5 mm from the wall, radius 1 mm
+
+
+def test_point_capsule_is_a_point_query() -> None:
+    """A zero-length capsule (the detection's rows at sub-capsule boundaries) answers exactly as a
+    point query less its radius, mixed in a batch with real capsules."""
+    v = vessel("curved")
+    rng = np.random.default_rng(11)
+    x, _ = surface_samples(v.surface.tri, 200, rng)
+    q = v.query_points(x)
+    p = x + q.normal * rng.uniform(0.2e-3, 2.5e-3, (len(x), 1))
+    b = p.copy()
+    b[::2] += 1e-3 * rng.normal(size=(100, 3))  # every other row a real capsule
+    c = v.query_capsules(p, b, 1e-3)
+    pts = v.query_points(p[1::2])
+    np.testing.assert_array_equal(c.clearance[1::2], pts.signed_distance - 1e-3)
+    np.testing.assert_array_equal(c.point[1::2], pts.closest)
+    np.testing.assert_array_equal(c.normal[1::2], pts.normal)
+    assert np.all(c.t[1::2] == 0.0)
