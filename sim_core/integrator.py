@@ -50,19 +50,22 @@ class Workspace:
 @njit(cache=True, error_model="numpy")
 def _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
               dt, alpha, beta, static, hmode, ws_grad, ws_band, ws_kn, ws_dq, ws_tmp,
-              ws_nm, ws_mm, dxw, dthb, dthw, resid, first, fresh=False, fresh_energy=0.0):
+              ws_nm, ws_mm, dxw, dthb, dthw, resid, first, fresh=False, fresh_energy=0.0,
+              kdq=None):
     """Residual (6n,) and beam tangent (band) at the current iterate; on `first`, store K_n.
     With `fresh`, ws_grad/ws_band/ws_nm/ws_mm already hold the beam terms at (p, R) (assembled by
-    the line search's accepted trial) and `fresh_energy` their energy."""
+    the line search's accepted trial) and `fresh_energy` their energy. With `kdq` (the accepted
+    trial's K_n dq), dxw/dthb/dthw already hold the increments at (p, R) as well."""
     n = p.shape[0]
     if fresh:
         energy = fresh_energy
     else:
         energy = K.assemble_beam(p, R, l0, Cg, Ck, gam0, kap0, ws_grad, ws_band, ws_nm, ws_mm, hmode)
-    K.rotation_increments(R_n, R, dthb, dthw)
-    for i in range(n):
-        for a in range(3):
-            dxw[i, a] = p[i, a] - p_n[i, a]
+    if kdq is None:
+        K.rotation_increments(R_n, R, dthb, dthw)
+        for i in range(n):
+            for a in range(3):
+                dxw[i, a] = p[i, a] - p_n[i, a]
     for i in range(n):
         for a in range(3):
             resid[6 * i + a] = ws_grad[6 * i + a] - f_ext[i, a]
@@ -71,11 +74,14 @@ def _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, 
         return energy
     if first and hmode > 0:
         ws_kn[:, :] = ws_band
-    for i in range(n):
-        for a in range(3):
-            ws_dq[6 * i + a] = dxw[i, a]
-            ws_dq[6 * i + 3 + a] = dthb[i, a]
-    K.band_matvec(ws_kn, ws_dq, ws_tmp)
+    if kdq is None:
+        for i in range(n):
+            for a in range(3):
+                ws_dq[6 * i + a] = dxw[i, a]
+                ws_dq[6 * i + 3 + a] = dthb[i, a]
+        K.band_matvec(ws_kn, ws_dq, ws_tmp)
+    else:
+        ws_tmp[:] = kdq
     for i in range(n):
         for a in range(3):
             vx = dxw[i, a] / dt
@@ -184,13 +190,22 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
     w2 = np.empty(N)
     fresh = False
     e_fresh = 0.0
+    accepted = False  # the last line search accepted its trial: phi_acc, kdq and the increments are at (p, R)
+    phi_acc = 0.0
+    kdq = np.empty(N)
     ls_mode = 1 if hmode == 1 else 0  # the Gauss-Newton tangent is cheap enough to assemble ahead
     for it in range(max_iter):
         first = it == 0
         reuse = fresh and not first
-        energy = _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
-                           dt, alpha, beta, static, hmode, grad, band, kn, dq, tmp, nm, mm, dxw, dthb,
-                           dthw, resid, first, reuse, e_fresh)
+        rest = accepted and not first and not static
+        if rest:
+            energy = _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
+                               dt, alpha, beta, static, hmode, grad, band, kn, dq, tmp, nm, mm, dxw, dthb,
+                               dthw, resid, first, reuse, e_fresh, kdq)
+        else:
+            energy = _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
+                               dt, alpha, beta, static, hmode, grad, band, kn, dq, tmp, nm, mm, dxw, dthb,
+                               dthw, resid, first, reuse, e_fresh)
         if not static:
             _add_inertia_damping(band, kn, mass, inertia, dt, alpha, beta)
         if it == 0:
@@ -227,14 +242,18 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
             # free static solve: plain (rotation-capped) Newton on the full tangent converges fastest
             K.update_configuration(p, R, dq, 1)
             fresh = False
+            accepted = False
             continue
-        phi0 = energy + phi_c + _merit_rest(dxw, dthb, v_n, w_n, mass, inertia, f_ext, dt, alpha, beta,
-                                            static, kn, w1, w2)
-        step, e_fresh, fresh = _line_search(
+        if rest:  # the merit at (p, R) is the accepted trial's (the same terms, evaluated there)
+            phi0 = phi_acc
+        else:
+            phi0 = energy + phi_c + _merit_rest(dxw, dthb, v_n, w_n, mass, inertia, f_ext, dt, alpha, beta,
+                                                static, kn, w1, w2)
+        step, e_fresh, fresh, accepted, phi_acc = _line_search(
             p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
             dt, alpha, beta, static, c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_force,
             radius, mu, kappa, ghat, eps, phi0, dq, resid, max_backtracks,
-            grad, band, kn, nm, mm, dxw, dthb, dthw, tmp, p_try, R_try, w1, w2, ls_mode)
+            grad, band, kn, nm, mm, dxw, dthb, dthw, tmp, p_try, R_try, w1, w2, ls_mode, kdq)
         scale *= step
     # final residual and contact forces at the result
     _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
@@ -255,13 +274,15 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
 def _line_search(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
                  dt, alpha, beta, static, c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_force,
                  radius, mu, kappa, ghat, eps, phi0, dq, resid, max_backtracks,
-                 grad, band, kn, nm, mm, dxw, dthb, dthw, tmp, p_try, R_try, w1, w2, tangent_mode):
+                 grad, band, kn, nm, mm, dxw, dthb, dthw, tmp, p_try, R_try, w1, w2, tangent_mode, kdq):
     """Backtracking (Armijo) on the incremental potential along dq; applies the accepted step.
 
     The full step is evaluated with the beam tangent (``tangent_mode`` > 0) so that, when it is
     accepted (the usual case), the next Newton iteration reuses that assembly instead of redoing it.
     Returns (accepted step fraction, beam energy there, whether grad/band/nm/mm hold the beam
-    terms at the accepted point). Work arrays grad, band, nm, mm, dxw, dthb, dthw, tmp are overwritten.
+    terms at the accepted point, whether a trial was accepted, the merit there). On acceptance
+    dxw/dthb/dthw hold the increments and kdq = K_n dq at the accepted point. Work arrays grad,
+    band, nm, mm, dxw, dthb, dthw, tmp, kdq are overwritten.
     """
     n = p.shape[0]
     N = 6 * n
@@ -281,17 +302,18 @@ def _line_search(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
         for i in range(n):
             for a in range(3):
                 dxw[i, a] = p_try[i, a] - p_n[i, a]
-        phi = (e_try + _merit_rest(dxw, dthb, v_n, w_n, mass, inertia, f_ext, dt, alpha, beta,
-                                   static, kn, w2, tmp)
-               + contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa, ghat, eps,
-                               R_try, dxw, dthw, tmp, band, False, c_force))
+        m_try = _merit_rest(dxw, dthb, v_n, w_n, mass, inertia, f_ext, dt, alpha, beta, static, kn, w2, kdq)
+        c_try = contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa, ghat, eps,
+                              R_try, dxw, dthw, tmp, band, False, c_force)
+        phi = e_try + m_try + c_try
         if phi <= phi0 + 1e-4 * step * slope or abs(phi - phi0) <= 1e-13 * abs(phi0) + 1e-18:
             p[:, :] = p_try
             R[:, :, :] = R_try
             assembled = mode > 0
-            return step, e_try, assembled
+            # the merit summed as the next iteration sums it (beam + contact, then the rest)
+            return step, e_try, assembled, True, e_try + c_try + m_try
         step *= 0.5
     p[:, :] = p_try
     R[:, :, :] = R_try
     assembled = False
-    return step, e_try, assembled
+    return step, e_try, assembled, False, 0.0
