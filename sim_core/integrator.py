@@ -119,6 +119,37 @@ def _merit_rest(dxw, dthb, v_n, w_n, mass, inertia, f_ext, dt, alpha, beta, stat
 
 
 @njit(cache=True, error_model="numpy")
+def _base_rows(p, R, p_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0, dt, alpha, beta, kn,
+               dxw, dthb, out):
+    """Rows 0..5 of the dynamic residual (node 0: the gripper wrench, body moment) at (p, R) with
+    the increments dxw/dthb already there, into out[0:6]: the same terms, in the same order, as
+    `_residual` (element 0 is the only one touching node 0; K_n dq as `band_matvec` sums it)."""
+    g = np.empty(12)
+    nm = np.empty(3)
+    mm = np.empty(3)
+    K.element_gradient(p[0], R[0], p[1], R[1], l0, Cg, Ck, gam0[0], kap0[0], g, nm, mm)
+    bw = kn.shape[1] - 1
+    n = p.shape[0]
+    for r in range(6):
+        # (K_n dq)[r]: diagonal, then the row's lower entries, then the entries of later rows
+        acc = 0.0
+        acc += kn[r, 0] * (dxw[0, r] if r < 3 else dthb[0, r - 3])
+        for k in range(1, min(bw, r) + 1):
+            c = r - k
+            acc += kn[r, k] * (dxw[0, c] if c < 3 else dthb[0, c - 3])
+        for i in range(r + 1, min(6 * n, r + bw + 1)):
+            node, a = i // 6, i % 6
+            acc += kn[i, i - r] * (dxw[node, a] if a < 3 else dthb[node, a - 3])
+        f = f_ext[0, r]
+        if r < 3:
+            vx = dxw[0, r] / dt
+            out[r] = g[r] - f + (mass[0] * ((vx - v_n[0, r]) / dt + alpha * vx) + beta / dt * acc)
+        else:
+            vr = dthb[0, r - 3] / dt
+            out[r] = g[r] - f + (inertia[0, r - 3] * ((vr - w_n[0, r - 3]) / dt + alpha * vr) + beta / dt * acc)
+
+
+@njit(cache=True, error_model="numpy")
 def _add_inertia_damping(band, kn, mass, inertia, dt, alpha, beta):
     """band += (1/dt^2 + alpha/dt) M + (beta/dt) K_n."""
     n = mass.shape[0]
@@ -174,9 +205,11 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
 
     p, R hold the initial guess (node 0 at the prescribed pose, every gap positive) and the result.
     f_ext (n,6): dead loads, world force (N) and body moment (N m) per node (gravity included).
-    Static solves drop inertia and damping. On return resid holds the residual at the result (its
-    node-0 rows are the gripper wrench, body moment), c_force the contact forces, info =
-    (iterations, converged, max free residual, kappa). Returns False if the system is singular,
+    Static solves drop inertia and damping. On return resid[0:6] holds the gripper wrench (body
+    moment) at the result, c_force the contact forces there, info = (iterations, converged, max
+    free residual, kappa). A converged dynamic step skips the final beam assembly: the free rows of
+    resid (and info[2]) are then those of the iterate before the last, sub-tolerance increment, and
+    nm/mm are not updated (`Simulation.internal_forces` computes them at the committed state). Returns False if the system is singular,
     the iterate not finite or not feasible.
     """
     n = p.shape[0]
@@ -255,14 +288,33 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
             radius, mu, kappa, ghat, eps, phi0, dq, resid, max_backtracks,
             grad, band, kn, nm, mm, dxw, dthb, dthw, tmp, p_try, R_try, w1, w2, ls_mode, kdq)
         scale *= step
-    # final residual and contact forces at the result
-    _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
-              dt, alpha, beta, static, 0, grad, band, kn, dq, tmp, nm, mm, dxw, dthb, dthw, resid, False)
-    contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa, ghat, eps,
-                  R, dxw, dthw, resid, band, False, c_force)
-    fres = 0.0
-    for r in range(6, N):
-        fres = max(fres, abs(resid[r]))
+    if converged and not static:
+        # the last increment was below tolerance: the free rows keep the residual of the iterate
+        # before it; the gripper rows, the increments and the contact forces are evaluated at the
+        # result (the element stresses are left to the caller: Simulation computes them on demand)
+        fres = 0.0
+        for r in range(6, N):
+            fres = max(fres, abs(resid[r]))
+        K.rotation_increments(R_n, R, dthb, dthw)
+        for i in range(n):
+            for a in range(3):
+                dxw[i, a] = p[i, a] - p_n[i, a]
+        w1[:] = 0.0
+        _base_rows(p, R, p_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0, dt, alpha, beta, kn,
+                   dxw, dthb, w1)
+        contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa, ghat, eps,
+                      R, dxw, dthw, w1, band, False, c_force)
+        for r in range(6):
+            resid[r] = w1[r]
+    else:
+        # final residual and contact forces at the result
+        _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
+                  dt, alpha, beta, static, 0, grad, band, kn, dq, tmp, nm, mm, dxw, dthb, dthw, resid, False)
+        contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa, ghat, eps,
+                      R, dxw, dthw, resid, band, False, c_force)
+        fres = 0.0
+        for r in range(6, N):
+            fres = max(fres, abs(resid[r]))
     info[0] = it + 1
     info[1] = 1.0 if converged else 0.0
     info[2] = fres

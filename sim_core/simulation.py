@@ -93,8 +93,10 @@ class Contacts:
 
 @dataclass
 class StepStats:
-    """Figures of the last step: wall time (s), contacts, Newton iterations, convergence, residual (N),
-    sub-steps it was redone in (1 = none)."""
+    """Figures of the last step: wall time (s), contacts, Newton iterations, convergence, residual (N:
+    the largest free-node residual of the last Newton iterate evaluated, which for a converged
+    dynamic step is the one before the final, sub-tolerance increment), sub-steps it was redone in
+    (1 = none)."""
 
     wall_time_s: float = 0.0
     active_contacts: int = 0
@@ -518,7 +520,7 @@ class Simulation:
     def _commit_outputs(self) -> None:
         ws, c, s = self._ws, self._cset, self.state
         self._base_wrench = (ws.resid[0:3].copy(), s.R[0] @ ws.resid[3:6])
-        self._internal = np.concatenate([ws.nm, ws.mm], axis=1)
+        self._internal = None  # element stresses: computed on demand at the committed state
         DK.accumulate_slots(self._lag_normal, c.sub, c.force)  # the sub-capsule's total over its planes
         self._contacts = self._make_contacts()
         self.stats.active_contacts = len(self._contacts)
@@ -786,6 +788,12 @@ class Simulation:
 
     def internal_forces(self) -> np.ndarray:
         """Per element (n-1, 6) in the mid-element frame: axial N, shear N (2), torsion N m, bending N m (2)."""
+        if self._internal is None:
+            m, s, n = self.model, self.state, self.model.n
+            nm, mm = np.empty((n - 1, 3)), np.empty((n - 1, 3))
+            K.assemble_beam(s.p, s.R, m.l0, m.Cg, m.Ck, m.gam0, m.kap0, np.empty(6 * n), np.empty((0, 0)),
+                            nm, mm, 0)
+            self._internal = np.concatenate([nm, mm], axis=1)
         return self._internal.copy()
 
     def max_penetration(self) -> float:
