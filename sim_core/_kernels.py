@@ -454,12 +454,15 @@ def assemble_beam(p, R, l0, Cg, Ck, gam0, kap0, grad, band, nm_out, mm_out, mode
 
 
 @njit(cache=True, error_model="numpy")
-def band_cholesky(band, start):
+def band_cholesky(band, start, block=0):
     """In-place lower Cholesky of the symmetric band matrix restricted to rows/cols >= start.
 
     Right-looking: each column is scaled, then its outer product is subtracted from the trailing
     band. The updates are independent multiply-adds (no dot-product chain, whose add latency bound
     the left-looking form: 51 -> 34 us for the 600-row system of the default catheter).
+    ``block`` > 0 declares the matrix block tridiagonal with blocks of that size (the beam: 6 DOF
+    per node, coupled to its neighbours only): the entries beyond the neighbouring block are zero
+    and stay zero in the factor, so they are skipped (the same factor, ~40 % fewer operations).
     Returns True on success, False if a pivot is not positive (matrix not positive definite).
     """
     N = band.shape[0]
@@ -472,6 +475,8 @@ def band_cholesky(band, start):
         d = math.sqrt(d)
         band[j, 0] = d
         m = min(bw, N - 1 - j)
+        if block > 0:
+            m = min(m, 2 * block - 1 - j % block)
         for t in range(1, m + 1):
             v = band[j + t, t] / d
             band[j + t, t] = v
@@ -485,19 +490,26 @@ def band_cholesky(band, start):
 
 
 @njit(cache=True, error_model="numpy")
-def band_solve(L, start, b):
-    """Solve (L L^T) x = b in place on b[start:], L from band_cholesky (column-oriented sweeps)."""
+def band_solve(L, start, b, block=0):
+    """Solve (L L^T) x = b in place on b[start:], L from band_cholesky (column-oriented sweeps;
+    ``block`` as there)."""
     N = L.shape[0]
     bw = L.shape[1] - 1
     for i in range(start, N):
         x = b[i] / L[i, 0]
         b[i] = x
-        for t in range(1, min(bw, N - 1 - i) + 1):
+        m = min(bw, N - 1 - i)
+        if block > 0:
+            m = min(m, 2 * block - 1 - i % block)
+        for t in range(1, m + 1):
             b[i + t] -= L[i + t, t] * x
     for i in range(N - 1, start - 1, -1):
         x = b[i] / L[i, 0]
         b[i] = x
-        for t in range(1, min(bw, i - start) + 1):
+        m = min(bw, i - start)
+        if block > 0:
+            m = min(m, block + i % block)
+        for t in range(1, m + 1):
             b[i - t] -= L[i, t] * x
 
 

@@ -50,3 +50,21 @@ def test_band_matvec_matches_dense() -> None:
     out = np.empty(90)
     K.band_matvec(band, x, out)
     np.testing.assert_allclose(out, dense @ x, rtol=1e-13, atol=1e-12)
+
+
+def test_block_tridiagonal_factor_and_solve_equal_the_general_ones() -> None:
+    """With block=6 the kernels skip the entries beyond the neighbouring node's block, which are
+    zero in a block-tridiagonal matrix and in its factor: the same numbers, bit for bit."""
+    band, dense = random_spd_band(120, K.BW, seed=9)
+    for i in range(120):  # keep the beam's structure: node i couples to nodes i-1..i+1 only
+        for k in range(K.BW + 1):
+            if (i - k) // 6 < i // 6 - 1:
+                band[i, k] = 0.0
+    general, blocked = band.copy(), band.copy()
+    assert K.band_cholesky(general, 6) and K.band_cholesky(blocked, 6, 6)
+    np.testing.assert_array_equal(general, blocked)
+    b = np.random.default_rng(4).normal(size=120)
+    x1, x2 = b.copy(), b.copy()
+    K.band_solve(general, 6, x1)
+    K.band_solve(blocked, 6, x2, 6)
+    np.testing.assert_array_equal(x1, x2)
