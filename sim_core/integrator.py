@@ -209,8 +209,8 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
     moment) at the result, c_force the contact forces there, info = (iterations, converged, max
     free residual, kappa). A converged dynamic step skips the final beam assembly: the free rows of
     resid (and info[2]) are then those of the iterate before the last, sub-tolerance increment, and
-    nm/mm are not updated (`Simulation.internal_forces` computes them at the committed state). Returns False if the system is singular,
-    the iterate not finite or not feasible.
+    nm/mm are not updated (`Simulation.internal_forces` computes them at the committed state).
+    Returns False if the system is singular, the iterate not finite or not feasible.
     """
     n = p.shape[0]
     N = 6 * n
