@@ -27,9 +27,10 @@ _EXPORTS: dict[str, str] = {
 
 __all__ = sorted(_EXPORTS)
 
-#: modules whose numba kernels are cached on disk (``cache=True``) and call into one another
-_KERNEL_MODULES = ("_kernels.py", "_kernels_detect.py", "_kernels_geometry.py", "integrator.py",
-                   "contact.py", "analytic_vessels.py")
+
+def _kernel_sources(here: Path) -> list[Path]:
+    """The package's modules that define numba kernels (they may inline or call one another)."""
+    return sorted(p for p in here.glob("*.py") if "\n@njit" in p.read_text(encoding="utf-8"))
 
 
 def _drop_stale_kernel_cache(here: Path | None = None) -> bool:
@@ -46,11 +47,11 @@ def _drop_stale_kernel_cache(here: Path | None = None) -> bool:
         return False
     here = Path(__file__).resolve().parent if here is None else here
     digest = hashlib.sha256()
-    for name in _KERNEL_MODULES:
-        try:
-            digest.update((here / name).read_bytes())
-        except OSError:
-            return False
+    try:
+        for path in _kernel_sources(here):
+            digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    except OSError:
+        return False
     cache = here / "__pycache__"
     stamp = cache / "kernels.stamp"
     try:

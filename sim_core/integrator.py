@@ -50,18 +50,17 @@ class Workspace:
 @njit(cache=True, error_model="numpy")
 def _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
               dt, alpha, beta, static, hmode, ws_grad, ws_band, ws_kn, ws_dq, ws_tmp,
-              ws_nm, ws_mm, dxw, dthb, dthw, resid, first, fresh=False, fresh_energy=0.0,
-              kdq=None):
+              ws_nm, ws_mm, dxw, dthb, dthw, resid, first, fresh, fresh_energy, kdq, use_kdq):
     """Residual (6n,) and beam tangent (band) at the current iterate; on `first`, store K_n.
     With `fresh`, ws_grad/ws_band/ws_nm/ws_mm already hold the beam terms at (p, R) (assembled by
-    the line search's accepted trial) and `fresh_energy` their energy. With `kdq` (the accepted
-    trial's K_n dq), dxw/dthb/dthw already hold the increments at (p, R) as well."""
+    the line search's accepted trial) and `fresh_energy` their energy. With `use_kdq`, kdq holds
+    the accepted trial's K_n dq and dxw/dthb/dthw its increments, which are those at (p, R)."""
     n = p.shape[0]
     if fresh:
         energy = fresh_energy
     else:
         energy = K.assemble_beam(p, R, l0, Cg, Ck, gam0, kap0, ws_grad, ws_band, ws_nm, ws_mm, hmode)
-    if kdq is None:
+    if not use_kdq:
         K.rotation_increments(R_n, R, dthb, dthw)
         for i in range(n):
             for a in range(3):
@@ -74,7 +73,7 @@ def _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, 
         return energy
     if first and hmode > 0:
         ws_kn[:, :] = ws_band
-    if kdq is None:
+    if not use_kdq:
         for i in range(n):
             for a in range(3):
                 ws_dq[6 * i + a] = dxw[i, a]
@@ -231,14 +230,9 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
         first = it == 0
         reuse = fresh and not first
         rest = accepted and not first and not static
-        if rest:
-            energy = _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
-                               dt, alpha, beta, static, hmode, grad, band, kn, dq, tmp, nm, mm, dxw, dthb,
-                               dthw, resid, first, reuse, e_fresh, kdq)
-        else:
-            energy = _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
-                               dt, alpha, beta, static, hmode, grad, band, kn, dq, tmp, nm, mm, dxw, dthb,
-                               dthw, resid, first, reuse, e_fresh)
+        energy = _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
+                           dt, alpha, beta, static, hmode, grad, band, kn, dq, tmp, nm, mm, dxw, dthb,
+                           dthw, resid, first, reuse, e_fresh, kdq, rest)
         if not static:
             _add_inertia_damping(band, kn, mass, inertia, dt, alpha, beta)
         if it == 0:
@@ -309,7 +303,8 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
     else:
         # final residual and contact forces at the result
         _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
-                  dt, alpha, beta, static, 0, grad, band, kn, dq, tmp, nm, mm, dxw, dthb, dthw, resid, False)
+                  dt, alpha, beta, static, 0, grad, band, kn, dq, tmp, nm, mm, dxw, dthb, dthw, resid, False,
+                  False, 0.0, kdq, False)
         contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa, ghat, eps,
                       R, dxw, dthw, resid, band, False, c_force)
         fres = 0.0

@@ -9,8 +9,8 @@ import sim_core
 
 def _package_copy(tmp_path: Path) -> Path:
     here = Path(sim_core.__file__).resolve().parent
-    for name in sim_core._KERNEL_MODULES:
-        shutil.copy(here / name, tmp_path / name)
+    for path in sim_core._kernel_sources(here):
+        shutil.copy(path, tmp_path / path.name)
     (tmp_path / "__pycache__").mkdir()
     return tmp_path
 
