@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from services.runtime import free_endpoint
+from services.runtime import PARENT_ENV, free_endpoint
 from services.stack import SERVICE_ORDER, ServiceSpec, StackError, StackSpec
 
 #: how long a child gets between SIGTERM and SIGKILL, s.
@@ -106,7 +106,8 @@ class Launcher:
         self.run_dir.joinpath("logs").mkdir(parents=True, exist_ok=True)
         self.bus = Bus(self.stack.sim_id, listen=self.listen, connect=[] if self.listen else self.connect,
                        services=list(SERVICE_ORDER))   # also services started elsewhere
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        # PARENT_ENV: a child stops when the launcher is gone (killed), never runs on as an orphan
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **{PARENT_ENV: str(os.getpid())})
         for spec in self.stack.enabled():
             child = Child(spec, self._argv(spec), self.run_dir / "logs" / f"{spec.name}.log")
             self.children[spec.name] = child

@@ -55,6 +55,8 @@ STATUS_PERIOD_S = 1.0
 #: samples a polled subscriber keeps between two polls (4 s of a 1 kHz stream)
 POLL_RING = 4096
 JOIN_TIMEOUT_S = 0.5
+#: set by `cathlab up` for its children: the launcher's pid (a child whose parent changes stops)
+PARENT_ENV = "CATHLAB_LAUNCHER_PID"
 #: after SIGINT/SIGTERM, a service that has not finished stopping by then exits hard (code 1)
 STOP_DEADLINE_S = 1.8
 
@@ -261,8 +263,11 @@ class Service:
                              info=info, error=self.error)
 
     def _status_loop(self, pub: Publisher[ServiceStatus]) -> None:
+        parent = os.environ.pop(PARENT_ENV, "")  # popped: a process this one starts is not the launcher's
         while not self.stop_event.wait(STATUS_PERIOD_S):
             pub.put(self.make_status())
+            if parent and str(os.getppid()) != parent:  # the launcher died: nobody will stop us
+                self._request_stop(f"the launcher (pid {parent}) is gone")
 
     # --- lifecycle ---------------------------------------------------------------------------
     def _install_signals(self) -> None:
@@ -272,14 +277,20 @@ class Service:
         def handler(signum: int, _frame: Any) -> None:
             if self.stop_event.is_set():  # second signal: the user insists
                 os._exit(128 + signum)
-            self.log.info(f"received {signal.Signals(signum).name}, stopping")
-            self.stop_event.set()
-            self._watchdog = threading.Timer(self.stop_deadline_s, self._overdue)
-            self._watchdog.daemon = True
-            self._watchdog.start()
+            self._request_stop(f"received {signal.Signals(signum).name}")
 
         signal.signal(signal.SIGINT, handler)
         signal.signal(signal.SIGTERM, handler)
+
+    def _request_stop(self, why: str) -> None:
+        """Set ``stop_event``, with a watchdog that exits hard if stopping overruns its deadline."""
+        if self.stop_event.is_set():
+            return
+        self.log.info(f"{why}, stopping")
+        self.stop_event.set()
+        self._watchdog = threading.Timer(self.stop_deadline_s, self._overdue)
+        self._watchdog.daemon = True
+        self._watchdog.start()
 
     def _overdue(self) -> None:
         self.log.error(f"did not stop within {self.stop_deadline_s} s of the signal (loop() or teardown() "

@@ -8,6 +8,8 @@ import zenoh
 
 from protocol import ServiceStatus, StepTick, keys
 from services.runtime import (
+    PARENT_ENV,
+    STATUS_PERIOD_S,
     LivelinessWatcher,
     Publisher,
     Subscriber,
@@ -144,3 +146,36 @@ def test_sim_ids_are_isolated(hub, endpoint, sim_id, spawn):
     assert wait_alive(hub, sim_id, "echo", START_TIMEOUT_S), proc.stderr
     assert not wait_alive(hub, sim_id + "x", "echo", 0.3)
     assert _ping_pong(hub, sim_id + "x", range(1, 2), tries=3) == []
+
+
+def test_a_launched_service_stops_when_its_launcher_is_killed(hub, endpoint, sim_id, spawn):
+    """`cathlab up` marks its children with its pid: killed with SIGKILL, it leaves no orphans running."""
+    import os
+    import sys
+
+    # a stand-in launcher: starts the service as `cathlab up` does (own session, PARENT_ENV), then waits
+    launcher_src = (
+        "import os, subprocess, sys, time\n"
+        f"env = dict(os.environ, {PARENT_ENV}=str(os.getpid()))\n"
+        f"child = subprocess.Popen([sys.executable, '-m', '{ECHO}', '--connect', '{endpoint}',"
+        f" '--sim-id', '{sim_id}'], env=env, start_new_session=True, stderr=subprocess.PIPE)\n"
+        "print(child.pid, flush=True)\n"
+        "time.sleep(600)\n")
+    launcher = spawn([sys.executable, "-c", launcher_src])
+    assert launcher.stdout is not None
+    child_pid = int(launcher.stdout.readline())
+    watcher = LivelinessWatcher(hub, sim_id)
+    try:
+        assert watcher.wait("echo", alive=True, timeout=START_TIMEOUT_S)
+        launcher.send_signal(signal.SIGKILL)
+        launcher.wait(timeout=5.0)
+        t0 = time.monotonic()
+        assert watcher.wait("echo", alive=False, timeout=5.0), "the orphaned service kept running"
+        assert time.monotonic() - t0 < 1.0 + 2 * STATUS_PERIOD_S  # noticed at its next status tick
+    finally:
+        watcher.close()
+        try:
+            os.kill(child_pid, signal.SIGKILL)  # only if the test failed: never leave it behind
+        except ProcessLookupError:
+            pass
+

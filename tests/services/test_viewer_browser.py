@@ -94,7 +94,8 @@ def screenshot_until(page: Any, path: Path, done: Any, timeout_s: float = 45.0) 
     """
     deadline = time.monotonic() + timeout_s
     while True:
-        page.screenshot(path=path)
+        # software WebGL on a busy 2-core machine can take several seconds per screenshot
+        page.screenshot(path=path, timeout=max(timeout_s, 30.0) * 1e3)
         fractions = colour_fractions(path)
         if done(fractions):
             return fractions

@@ -22,7 +22,7 @@ from services.runtime import open_session, wait_alive
 from tests.services.test_viewer_browser import ROOT, browser_page, screenshot_until, wait_rendered, wait_text
 from tests.stack.harness import StackRun, trajectory_csv
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = pytest.mark.timeout(330)
 
 #: clutch held from 0.05 s, stylus pushed 600 mm along -Z_D over 3 s (= 30 mm of insertion)
 PUSH = [(0.0, 0, 0, 0, 0), (0.05, 0, 0, 0, 1), (3.0, 0, 0, -600, 1), (60.0, 0, 0, -600, 1)]
@@ -45,7 +45,11 @@ def _url(proc: subprocess.Popen[str]) -> str:
 def test_viewer_on_a_lockstep_stack_and_its_recording(tmp_path: Path) -> None:
     from services.runtime import free_endpoint
 
-    run = StackRun(tmp_path, trajectory=trajectory_csv(PUSH), duration=120, args=["--no-fmu"])
+    # A lockstep stack steps as fast as its processes can: on a 2-core machine it would take the CPU
+    # from the browser's software WebGL, so it runs at a lower priority (nice) than the page. The test
+    # stops the stack itself; the duration is only a backstop.
+    run = StackRun(tmp_path, trajectory=trajectory_csv(PUSH), duration=270, args=["--no-fmu"],
+                   prefix=["nice", "-n", "15"])
     viewer = None
     try:
         run.wait_started()
@@ -62,10 +66,11 @@ def test_viewer_on_a_lockstep_stack_and_its_recording(tmp_path: Path) -> None:
             wait_text(page, "tip cluster")
             wait_text(page, "real-time factor")
             pixels = screenshot_until(page, tmp_path / "lockstep.png",
-                                      lambda f: f["catheter"] > 3e-4 and f["vessel"] > 0.003)
+                                      lambda f: f["catheter"] > 3e-4 and f["vessel"] > 0.003, timeout_s=90.0)
             # round trip: the page's button -> viewer/force_command -> forces service -> HapticForce -> page
-            page.get_by_role("button", name="3", exact=True).first.click()
-            wait_text(page, "Mode 3")
+            assert run.proc.poll() is None, f"the stack stopped before the click:\n{run.stderr()[-2000:]}"
+            page.get_by_role("button", name="3", exact=True).first.click(timeout=60_000)
+            wait_text(page, "Mode 3", timeout_s=60.0)
     finally:
         if viewer is not None:
             viewer.terminate()
