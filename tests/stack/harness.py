@@ -85,8 +85,8 @@ class StackRun:
     def stop(self) -> None:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=15)
+            try:  # the launcher stops its services one after another, each with a 5 s grace
+                self.proc.wait(timeout=45)
             except subprocess.TimeoutExpired:
                 os.killpg(self.proc.pid, signal.SIGKILL)
                 self.proc.wait()
