@@ -41,7 +41,7 @@ class GatewayParams:
     state_rate_hz: float = 100.0
 
     @classmethod
-    def from_haptics(cls, haptics: Any, ramp_s: float = 0.05, loss_ramp_s: float = 0.02,
+    def from_haptics(cls, haptics: Any, ramp_s: float = 0.04, loss_ramp_s: float = 0.02,
                      **kw: Any) -> GatewayParams:
         """From a scene ``[haptics]`` section; the ramps are capped at ``force_timeout_s``.
 

@@ -267,7 +267,7 @@ class HapticsSection:
     axis_map: Str3 = bounded(("-z", "+y", "+x"))
     rotation_map: Str3 = bounded(("+j6", "+j4", "+j5"))
     max_force: float = bounded(3.3, 0.0, None, lo_open=True)
-    force_timeout_s: float = bounded(0.1, 0.0, None, lo_open=True)
+    force_timeout_s: float = bounded(0.08, 0.0, None, lo_open=True)
 
     def problems(self) -> list[tuple[str, str]]:
         out = []

@@ -200,7 +200,7 @@ def test_button_2_cycles_mode_once_in_lockstep(tmp_path: Path, gateways) -> None
     assert [(e.step, e.cycle_mode, e.toggle_grouping) for e in events] == [(80, True, False)]
 
 
-def test_force_is_mapped_scaled_clamped_and_zero_100ms_after_the_last_fresh_one(gateways) -> None:  # type: ignore[no-untyped-def]
+def test_force_is_mapped_scaled_clamped_and_zero_80ms_after_the_last_fresh_one(gateways) -> None:  # type: ignore[no-untyped-def]
     gw = GatewayProc("--device", "mock")
     gateways.append(gw)
     rendered = gw.sub("rendered_force", RenderedForce)
@@ -222,11 +222,11 @@ def test_force_is_mapped_scaled_clamped_and_zero_100ms_after_the_last_fresh_one(
     zero = full_idx[-1] + 1 + np.flatnonzero(mag[full_idx[-1] + 1:] == 0.0)
     assert len(ramping) and len(zero), "the force never ramped to zero"
     t_ramp, t_zero = t[ramping[0]], t[zero[0]]
-    # held for force_timeout_s - ramp = 50 ms after the gateway got the last force (>= the last put,
-    # up to transport delay), then a 50 ms linear ramp; zero from then on
-    assert t_ramp >= 0.045
-    assert t_zero - t_ramp <= 0.075  # 50 ms, plus room for a render thread descheduled on a busy machine
-    assert t_zero <= 0.100 + 0.050  # 100 ms + an allowance for transport on a busy machine
+    # held for force_timeout_s - ramp = 40 ms after the gateway got the last force (>= the last put,
+    # up to transport delay), then a 40 ms linear ramp; zero from then on
+    assert t_ramp >= 0.035
+    assert t_zero - t_ramp <= 0.065  # 40 ms, plus room for a render thread descheduled on a busy machine
+    assert t_zero <= 0.080 + 0.050  # 80 ms + an allowance for transport on a busy machine
     assert np.all(np.diff(mag[ramping[0]:]) <= 1e-12) and np.all(mag[zero[0]:] == 0.0)
     assert all(np.allclose(m.force_D.numpy(), [0.2, 0.0, -1.0]) for m in after[full_idx[-1]: ramping[0]])
     assert np.all(mag[: ramping[0]] <= full + 1e-9)  # never more than the mapped force, even mid-gap
