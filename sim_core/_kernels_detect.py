@@ -23,7 +23,7 @@ from sim_core.contact import _tangent_basis
 
 __all__ = ["capsule_rows", "behind_inlet", "skin_update", "skin_store", "select_rows", "neighbour_probes",
            "neighbour_planes", "plane_gaps", "append_planes", "predictor_closes_gap", "accumulate_slots",
-           "active_contacts"]
+           "active_contacts", "step_motion"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -345,6 +345,20 @@ def predictor_closes_gap(elem, s, normal, gap0, off, v, dt, dp0):
         if g + dg <= 0.5 * g:
             return True
     return False
+
+
+@njit(cache=True, error_model="numpy")
+def step_motion(p, p_before, dth, radius):
+    """Largest node displacement |p - p_before| plus ``radius`` times the largest rotation
+    increment |dth| (m): how far a point of the section's surface moved at most."""
+    d2 = 0.0
+    for i in range(p.shape[0]):
+        x, y, z = p[i, 0] - p_before[i, 0], p[i, 1] - p_before[i, 1], p[i, 2] - p_before[i, 2]
+        d2 = max(d2, x * x + y * y + z * z)
+    w2 = 0.0
+    for i in range(dth.shape[0]):
+        w2 = max(w2, dth[i, 0] * dth[i, 0] + dth[i, 1] * dth[i, 1] + dth[i, 2] * dth[i, 2])
+    return math.sqrt(d2) + radius * math.sqrt(w2)
 
 
 @njit(cache=True, error_model="numpy")

@@ -46,6 +46,8 @@ INTRODUCER_CLEARANCE_M = 2.0e-3
 # plane pinned (at most MAX_PLANE_RETRIES times)
 PENETRATION_RETRY_M = 1.0e-5
 MAX_PLANE_RETRIES = 3
+#: the empty constraint set (zero-size arrays: nothing can be written into it)
+_NO_CONSTRAINTS = ContactSet()
 _NO_PLANES = (np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64))
 
 
@@ -416,8 +418,7 @@ class Simulation:
 
     def _step_motion(self) -> float:
         """Largest displacement (m) of a node or of the section's surface over the last solve."""
-        d = np.linalg.norm(self.state.p - self._saved.p, axis=1)
-        return float(d.max() + self.model.radius * np.linalg.norm(self._ws.dthb, axis=1).max())
+        return DK.step_motion(self.state.p, self._saved.p, self._ws.dthb, self.model.radius)
 
     def _substeps(self, p_prev: np.ndarray, R_prev: np.ndarray, m: int = 4) -> int:
         """Redo a step as sub-steps, starting at dt/m, the gripper interpolated (exact geodesic for
@@ -670,7 +671,7 @@ class Simulation:
     def _detect(self) -> None:
         """Query the wall for the sub-capsules of the inserted elements; build the next constraint set."""
         self._min_clearance = math.inf
-        self._cset = ContactSet()
+        self._cset = _NO_CONSTRAINTS
         if self.vessel is None:
             return
         elems = (np.arange(self.model.n - 1, dtype=np.int64) if self._introducer is not None

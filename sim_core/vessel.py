@@ -305,9 +305,12 @@ class Vessel:
         clearance = min over the segment of signed_distance - radius; ``t`` is where it is reached.
         """
         a, b = _points(a_W), _points(b_W)
-        r = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(a),))
+        if np.ndim(radius) == 0:
+            r = np.full(len(a), float(radius))
+        else:
+            r = np.ascontiguousarray(np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(a),)))
         out = out or CapsuleQuery.empty(len(a))
-        self.field.query_capsules(a, b, np.ascontiguousarray(r), self.R_WM, self.p_WM,
+        self.field.query_capsules(a, b, r, self.R_WM, self.p_WM,
                                   out.clearance, out.t, out.point, out.normal)
         return out
 
