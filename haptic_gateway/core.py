@@ -23,6 +23,9 @@ from haptic_gateway.mapping import (
 )
 from haptic_gateway.safety import ForceSafety, SafetyParams
 
+#: default length of the ramp that ends at the scene's force_timeout_s (0.08 s): held 40 ms, then ramped
+FORCE_RAMP_S = 0.04
+
 
 @dataclass(frozen=True)
 class GatewayParams:
@@ -41,7 +44,7 @@ class GatewayParams:
     state_rate_hz: float = 100.0
 
     @classmethod
-    def from_haptics(cls, haptics: Any, ramp_s: float = 0.04, loss_ramp_s: float = 0.02,
+    def from_haptics(cls, haptics: Any, ramp_s: float = FORCE_RAMP_S, loss_ramp_s: float = 0.02,
                      **kw: Any) -> GatewayParams:
         """From a scene ``[haptics]`` section; the ramps are capped at ``force_timeout_s``.
 

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from haptic_gateway.core import GatewayCore, GatewayParams
+from haptic_gateway.core import FORCE_RAMP_S, GatewayCore, GatewayParams
 from haptic_gateway.device import (
     DriverContext,
     HapticDevice,
@@ -381,9 +381,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rate", type=float, default=1000.0, metavar="HZ", help="device loop rate (default 1000)")
     p.add_argument("--state-rate", type=float, default=100.0, metavar="HZ",
                    help="DeviceState publication rate in realtime (default 100)")
-    p.add_argument("--force-ramp-s", type=float, default=0.04, metavar="S",
+    p.add_argument("--force-ramp-s", type=float, default=FORCE_RAMP_S, metavar="S",
                    help="length of the ramp to zero that ends force_timeout_s after the last fresh force "
-                        "(default 0.04)")
+                        f"(default {FORCE_RAMP_S:g})")
     p.add_argument("--loss-ramp-s", type=float, default=0.02, metavar="S",
                    help="ramp to zero when the physics or forces process disappears (default 0.02)")
     p.add_argument("--debounce-s", type=float, default=0.02, metavar="S", help="button debounce (default 0.02)")

@@ -1,7 +1,9 @@
 """Integration: real service processes talking through the runtime on loopback."""
 from __future__ import annotations
 
+import os
 import signal
+import sys
 import time
 
 import zenoh
@@ -150,9 +152,6 @@ def test_sim_ids_are_isolated(hub, endpoint, sim_id, spawn):
 
 def test_a_launched_service_stops_when_its_launcher_is_killed(hub, endpoint, sim_id, spawn):
     """`cathlab up` marks its children with its pid: killed with SIGKILL, it leaves no orphans running."""
-    import os
-    import sys
-
     # a stand-in launcher: starts the service as `cathlab up` does (own session, PARENT_ENV), then waits
     launcher_src = (
         "import os, subprocess, sys, time\n"
@@ -178,4 +177,3 @@ def test_a_launched_service_stops_when_its_launcher_is_killed(hub, endpoint, sim
             os.kill(child_pid, signal.SIGKILL)  # only if the test failed: never leave it behind
         except ProcessLookupError:
             pass
-
