@@ -78,12 +78,12 @@ def wait_text(page: Any, text: str, timeout_s: float = 30.0) -> None:
     page.wait_for_function("t => document.body.innerText.includes(t)", arg=text, timeout=timeout_s * 1e3)
 
 
-def wait_rendered(page: Any, text: str) -> None:
+def wait_rendered(page: Any, text: str, timeout_s: float = 30.0) -> None:
     """Wait until the page shows ``text`` and the WebGL canvas has drawn a few more frames."""
-    wait_text(page, text)
+    wait_text(page, text, timeout_s)
     page.wait_for_function(
         "() => new Promise(r => { let n = 0; const f = () => (++n > 3 ? r(true) : requestAnimationFrame(f)); f(); })",
-        timeout=30_000)
+        timeout=timeout_s * 1e3)
 
 
 def screenshot_until(page: Any, path: Path, done: Any, timeout_s: float = 45.0) -> dict[str, float]:

@@ -22,7 +22,9 @@ from services.runtime import open_session, wait_alive
 from tests.services.test_viewer_browser import ROOT, browser_page, screenshot_until, wait_rendered, wait_text
 from tests.stack.harness import StackRun, trajectory_csv
 
-pytestmark = pytest.mark.timeout(330)
+pytestmark = pytest.mark.timeout(420)
+#: for each wait on the page (software WebGL can take seconds per frame while the stack runs)
+PAGE_TIMEOUT_S = 60.0
 
 #: clutch held from 0.05 s, stylus pushed 600 mm along -Z_D over 3 s (= 30 mm of insertion)
 PUSH = [(0.0, 0, 0, 0, 0), (0.05, 0, 0, 0, 1), (3.0, 0, 0, -600, 1), (60.0, 0, 0, -600, 1)]
@@ -48,7 +50,7 @@ def test_viewer_on_a_lockstep_stack_and_its_recording(tmp_path: Path) -> None:
     # A lockstep stack steps as fast as its processes can: on a 2-core machine it would take the CPU
     # from the browser's software WebGL, so it runs at a lower priority (nice) than the page. The test
     # stops the stack itself; the duration is only a backstop.
-    run = StackRun(tmp_path, trajectory=trajectory_csv(PUSH), duration=270, args=["--no-fmu"],
+    run = StackRun(tmp_path, trajectory=trajectory_csv(PUSH), duration=400, args=["--no-fmu"],
                    prefix=["nice", "-n", "15"])
     viewer = None
     try:
@@ -61,16 +63,17 @@ def test_viewer_on_a_lockstep_stack_and_its_recording(tmp_path: Path) -> None:
             session.close()
         url = _url(viewer)
         with browser_page() as page:
-            page.goto(url)
-            wait_rendered(page, "Mode 1")                 # the scene's mode, as reported by the forces service
-            wait_text(page, "tip cluster")
-            wait_text(page, "real-time factor")
+            # software WebGL next to a lockstep stack on 2 cores: the page can take a minute to settle
+            page.goto(url, timeout=PAGE_TIMEOUT_S * 1e3)
+            wait_rendered(page, "Mode 1", PAGE_TIMEOUT_S)  # the scene's mode, as reported by the forces service
+            wait_text(page, "tip cluster", PAGE_TIMEOUT_S)
+            wait_text(page, "real-time factor", PAGE_TIMEOUT_S)
             pixels = screenshot_until(page, tmp_path / "lockstep.png",
                                       lambda f: f["catheter"] > 3e-4 and f["vessel"] > 0.003, timeout_s=90.0)
             # round trip: the page's button -> viewer/force_command -> forces service -> HapticForce -> page
             assert run.proc.poll() is None, f"the stack stopped before the click:\n{run.stderr()[-2000:]}"
-            page.get_by_role("button", name="3", exact=True).first.click(timeout=60_000)
-            wait_text(page, "Mode 3", timeout_s=60.0)
+            page.get_by_role("button", name="3", exact=True).first.click(timeout=PAGE_TIMEOUT_S * 1e3)
+            wait_text(page, "Mode 3", PAGE_TIMEOUT_S)
     finally:
         if viewer is not None:
             viewer.terminate()
