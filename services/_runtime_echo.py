@@ -16,6 +16,7 @@ import time
 from collections.abc import Sequence
 
 from protocol import StepTick, keys
+from services._runtime_signals import on_signals
 from services.runtime import Service, add_runtime_args, open_session, qos_kwargs
 
 
@@ -37,6 +38,15 @@ class EchoService(Service):
     def loop(self) -> None:
         if getattr(self.args, "stuck", False):  # a badly written service: never looks at stop_event
             time.sleep(60.0)
+        elif getattr(self.args, "hold_stop_lock", False):
+            # A rate loop's worst moment, made the usual one: the main thread holds the stop
+            # event's lock (as inside stop_event.wait()) while it runs bytecodes, 50 ms at a time.
+            while not self.stop_event.is_set():
+                with self.stop_event._cond:  # type: ignore[attr-defined]  # CPython's Event lock
+                    t0 = time.monotonic()
+                    while time.monotonic() - t0 < 0.05:
+                        pass
+                time.sleep(0.001)
         else:
             super().loop()
 
@@ -48,11 +58,8 @@ class EchoService(Service):
 
 def run_raw(args: argparse.Namespace) -> int:
     """Echo raw payloads with bare zenoh-python until stdin closes or a signal arrives."""
-    import signal
-
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    on_signals(lambda _signum: stop.set())
     session = open_session(args.connect, args.listen)
     pub = session.declare_publisher(keys.topic(args.sim_id, "echo", "pong"), **qos_kwargs("realtime"))
     sub = session.declare_subscriber(keys.topic(args.sim_id, "probe", "ping"), lambda s: pub.put(s.payload))
@@ -69,6 +76,8 @@ def main(argv: Sequence[str]) -> int:
     parser = add_runtime_args(argparse.ArgumentParser(prog="python -m services._runtime_echo"))
     parser.add_argument("--raw", action="store_true", help="bare zenoh-python echo (baseline)")
     parser.add_argument("--stuck", action="store_true", help="loop() ignores stop_event (tests the watchdog)")
+    parser.add_argument("--hold-stop-lock", action="store_true",
+                        help="loop() holds the stop event's lock most of the time (tests the signal path)")
     parser.add_argument("--also-raw", metavar="SIM_ID", help="also echo bare zenoh on SIM_ID's keys, same process")
     args = parser.parse_args(list(argv))
     return run_raw(args) if args.raw else EchoService(args).run()

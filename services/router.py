@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 import threading
 from collections.abc import Sequence
 
 from services._runtime_log import configure_logging
 from services._runtime_session import DEFAULT_RENDEZVOUS, SessionError, open_session
+from services._runtime_signals import on_signals
 
 LOG = logging.getLogger("cathlab.router")
 
@@ -41,8 +41,7 @@ def main(argv: Sequence[str]) -> int:
         LOG.error(str(exc))
         return 2
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    on_signals(lambda _signum: stop.set())
     LOG.info(f"router {session.info.zid()} listening on {', '.join(listen)}")
     while not stop.wait(0.2):
         pass

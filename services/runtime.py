@@ -42,6 +42,7 @@ from services._runtime_session import (
     rendezvous,
     zenoh_config,
 )
+from services._runtime_signals import on_signals
 from sim_core.scene import ConfigError, Scene, load_scene
 
 __all__ = [
@@ -274,13 +275,12 @@ class Service:
         if threading.current_thread() is not threading.main_thread():
             return
 
-        def handler(signum: int, _frame: Any) -> None:
+        def on_signal(signum: int) -> None:  # in the signal thread, not a handler (see on_signals)
             if self.stop_event.is_set():  # second signal: the user insists
                 os._exit(128 + signum)
             self._request_stop(f"received {signal.Signals(signum).name}")
 
-        signal.signal(signal.SIGINT, handler)
-        signal.signal(signal.SIGTERM, handler)
+        on_signals(on_signal)
 
     def _request_stop(self, why: str) -> None:
         """Set ``stop_event``, with a watchdog that exits hard if stopping overruns its deadline."""

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
 import sys
 import time
 
@@ -141,6 +142,22 @@ def test_a_service_that_ignores_stop_is_killed_by_its_watchdog_within_2s(hub, en
     assert proc.wait(timeout=2.5) == 1
     assert time.monotonic() - t0 < 2.0
     assert "did not stop within 1.8 s" in proc.stderr.read().decode()
+
+
+def test_a_signal_while_the_main_thread_holds_the_stop_lock_still_stops_it(hub, endpoint, sim_id, spawn):
+    """A CI run hung here: SIGINT landed while the FMU's 500 Hz loop was inside stop_event.wait(),
+    and a handler calling stop_event.set() in that thread waited on the lock it held, for good."""
+    proc = spawn(ECHO, "--connect", endpoint, "--sim-id", sim_id, "--hold-stop-lock")
+    assert wait_alive(hub, sim_id, "echo", START_TIMEOUT_S), proc.stderr
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    try:
+        code = proc.wait(timeout=5.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise AssertionError("the service deadlocked in its own signal handler") from None
+    assert code == 0, proc.stderr.read().decode()[-2000:]
+    assert time.monotonic() - t0 < 2.0
 
 
 def test_sim_ids_are_isolated(hub, endpoint, sim_id, spawn):
