@@ -72,6 +72,54 @@ def hop_ages(msgs: list) -> dict[str, float] | None:
             "max_ms": float(age.max())}
 
 
+def _proc_cpu_s(pid: int) -> tuple[str, float] | None:
+    """(name, user + system CPU seconds) of a live process, from /proc; None if it is gone."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return None
+    fields = stat.rsplit(")", 1)[1].split()
+    ticks = os.sysconf("SC_CLK_TCK")
+    cpu = (int(fields[11]) + int(fields[12])) / ticks  # utime, stime (fields 14, 15 of stat)
+    words = [a.decode(errors="replace") for a in argv if a]
+    if "services.cli" in words:  # `python -m services.cli <service> ...`
+        name = words[words.index("services.cli") + 1]
+    else:
+        name = Path(words[0]).name if words else str(pid)
+    return name, cpu
+
+
+def session_pids(sid: int) -> list[int]:
+    """Pids of the processes in session ``sid`` or whose parent is ``sid`` (the launcher, whose pid is
+    its session's id, starts each service in a session of its own)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[3]) == sid or int(fields[1]) == sid:  # session id, parent pid
+                out.append(int(d.name))
+    return out
+
+
+def cpu_by_process(pids: list[int]) -> dict[int, tuple[str, float]]:
+    """{pid: (name, CPU seconds so far)} of the live ``pids``."""
+    return {pid: got for pid in pids if (got := _proc_cpu_s(pid)) is not None}
+
+
+def cpu_shares(before: dict[int, tuple[str, float]], after: dict[int, tuple[str, float]],
+               seconds: float) -> dict[str, float]:
+    """CPU used per process name over the window, as a fraction of one core."""
+    shares: dict[str, float] = {}
+    for pid, (name, cpu) in after.items():
+        if pid in before:
+            shares[name] = shares.get(name, 0.0) + (cpu - before[pid][1]) / seconds
+    return dict(sorted(shares.items(), key=lambda kv: -kv[1]))
+
+
 def machine_floor(seconds: float = 3.0) -> dict[str, float]:
     """What this machine's scheduler alone does to a 1 kHz loop, with nothing else running.
 
@@ -146,9 +194,13 @@ def main() -> int:
         subs["physics"].drain()
         for sub in hops.values():
             sub.drain()
-        t_end = time.monotonic() + args.duration
+        # the services run in sessions of their own, children of the launcher (its session)
+        pids = [up.pid, client.pid, *session_pids(up.pid)]
+        cpu0, t0 = cpu_by_process(pids), time.monotonic()
+        t_end = t0 + args.duration
         while time.monotonic() < t_end:
             time.sleep(0.2)
+        shares = cpu_shares(cpu0, cpu_by_process(pids), time.monotonic() - t0)
         physics = [m for m in subs["physics"].drain() if m.state == "running"]
         gateway = subs["gateway"].latest
         hop_figures = {h: hop_ages(sub.drain()) for h, sub in hops.items()}
@@ -172,6 +224,7 @@ def main() -> int:
         "physics_real_time_factor_median": rtf[len(rtf) // 2] if rtf else None,
         "physics_step_ms_median": step_ms[len(step_ms) // 2] if step_ms else None,
         "targets": {"e2e_latency_ms_p99": 5.0, "physics_real_time_factor": 1.0},
+        "cpu_share_of_one_core": shares,
         "machine_floor_before_start": floor,
     }
     if args.hops:

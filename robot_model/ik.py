@@ -112,7 +112,7 @@ class DLSSolver:
             (best q, iterations, X_err = X_W_gripper(q)^-1 X_W_target).
         """
         p = params or self.params
-        q = np.clip(q0, lb, ub)
+        q = np.minimum(np.maximum(q0, lb), ub)  # = np.clip, at a third of its call overhead
         X_err, e = self.error(q, target)
         cost = _cost(e, self.scale)
         mu, it = 1.0, 0
@@ -129,7 +129,8 @@ class DLSSolver:
                 if cost - float(r @ r) <= p.stall_ratio * cost:
                     return q, it, X_err  # the linear model promises nothing: (constrained) optimum
                 q_new = q + dq
-                np.clip(q_new, lb, ub, out=q_new)  # guards round-off at the bounds
+                np.maximum(q_new, lb, out=q_new)  # guards round-off at the bounds
+                np.minimum(q_new, ub, out=q_new)
                 X_new, e_new = self.error(q_new, target)
                 cost_new = _cost(e_new, self.scale)
                 if cost_new < cost:
@@ -155,7 +156,7 @@ class DLSSolver:
             dq = winv * (J.T @ _spd_solve((J * winv) @ J.T + lam * self._eye6, r))
             q_try = q + dq + fixed
             low, high = q_try < lb, q_try > ub
-            if not (low.any() or high.any()):
+            if not (low | high).any():
                 return dq + fixed
             fixed[low], fixed[high] = lb[low] - q[low], ub[high] - q[high]
             winv[low | high] = 0.0

@@ -7,6 +7,7 @@ the ``X_W_base`` that puts the home gripper pose where the physics expects the c
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -165,24 +166,30 @@ class CatheterRobot:
             RobotModelError: bad q0 shape / values, dt <= 0, or target not a valid pose.
         """
         target = _checked_se3(target, "target")
-        q0 = np.clip(self._checked_q(q0, "q0"), self.lower, self.upper)
+        q0 = np.minimum(np.maximum(self._checked_q(q0, "q0"), self.lower), self.upper)  # = np.clip, cheaper
         reach = self._reach(dt)
         p = params or self.ik_params
         q, iters, X_err = self._solver.solve(target, q0, self.lower, self.upper, p)
-        k = restarts if restarts > 0 and not _reached(X_err, p) else 0
+        err = _errors(X_err)
+        k = restarts if restarts > 0 and not _reached(err, p) else 0
         for seed in self._seeds(target, self.lower, self.upper, k):
             q_try, n, X_try = self._solver.solve(target, seed, self.lower, self.upper, p)
             iters += n
             if _scaled_cost(X_try, self._solver.scale) < _scaled_cost(X_err, self._solver.scale):
                 q, X_err = q_try, X_try
-            if _reached(X_err, p):
+                err = _errors(X_err)
+            if _reached(err, p):
                 break
-        reason = "" if _reached(X_err, p) else self._limit_reason(q, X_err)
-        if reach is not None and _velocity_scale(q - q0, reach) < 1.0:
-            q = q0 + _velocity_scale(q - q0, reach) * (q - q0)
-            X_err = self.fk(q).actInv(target)
-            reason = "velocity_limit"
-        return _result(q, X_err, iters, p, reason)
+        reason = "" if _reached(err, p) else self._limit_reason(q, X_err)
+        if reach is not None:
+            step = q - q0
+            s = _velocity_scale(step, reach)
+            if s < 1.0:
+                q = q0 + s * step
+                X_err = self.fk(q).actInv(target)
+                err = _errors(X_err)
+                reason = "velocity_limit"
+        return _result(q, err, iters, p, reason)
 
     def visuals(self, q: np.ndarray) -> list[tuple[Visual, np.ndarray]]:
         """Primitive visuals with their 4x4 world poses X_W_visual (m) at joints q.
@@ -247,7 +254,7 @@ class CatheterRobot:
 
     def _checked_q(self, q: np.ndarray, what: str) -> np.ndarray:
         arr = np.asarray(q, dtype=float)
-        if arr.shape != (self.nq,) or not np.all(np.isfinite(arr)):
+        if arr.shape != (self.nq,) or not all(map(math.isfinite, arr.tolist())):
             raise RobotModelError(
                 f"{what}: expected {self.nq} finite joint values ({', '.join(self.joint_names)}), got {q!r}")
         return arr
@@ -306,16 +313,21 @@ def _velocity_scale(dq: np.ndarray, reach: np.ndarray) -> float:
     return 1.0 if worst <= 1.0 else 1.0 / worst
 
 
-def _result(q: np.ndarray, X_err: pin.SE3, iters: int, p: IKParams, reason: str) -> IKResult:
-    pos, rot = float(np.linalg.norm(X_err.translation)), float(np.linalg.norm(pin.log3(X_err.rotation)))
+def _errors(X_err: pin.SE3) -> tuple[float, float]:
+    """(position error m, rotation angle rad) of X_err; the same sums as np.linalg.norm."""
+    t, w = X_err.translation, pin.log3(X_err.rotation)
+    return math.sqrt(t.dot(t)), math.sqrt(w.dot(w))
+
+
+def _result(q: np.ndarray, err: tuple[float, float], iters: int, p: IKParams, reason: str) -> IKResult:
+    pos, rot = err
     converged = pos <= p.tol_position and rot <= p.tol_rotation
     return IKResult(q=q, converged=converged, position_error=pos, rotation_error=rot,
                     iterations=iters, clip_reason="" if converged else (reason or "unreachable"))
 
 
-def _reached(X_err: pin.SE3, p: IKParams) -> bool:
-    return bool(np.linalg.norm(X_err.translation) <= p.tol_position
-                and np.linalg.norm(pin.log3(X_err.rotation)) <= p.tol_rotation)
+def _reached(err: tuple[float, float], p: IKParams) -> bool:
+    return err[0] <= p.tol_position and err[1] <= p.tol_rotation
 
 
 def _scaled_cost(X_err: pin.SE3, scale: np.ndarray) -> float:
@@ -326,23 +338,17 @@ def _scaled_cost(X_err: pin.SE3, scale: np.ndarray) -> float:
 def _checked_se3(X: pin.SE3, what: str) -> pin.SE3:
     if not isinstance(X, pin.SE3):
         raise RobotModelError(f"{what}: expected a pinocchio.SE3 pose, got {type(X).__name__}")
-    R, p = X.rotation, X.translation
-    gram = R.T @ R
-    gram -= _EYE3
-    ok = gram.max() <= 1e-9 and -gram.min() <= 1e-9  # NaN fails both: catches non-finite R
-    if not (ok and np.isfinite(p @ p)):
+    (a, b, c), (d, e, f), (g, h, i) = X.rotation.tolist()  # plain floats: a third of numpy's cost at 3x3
+    px, py, pz = X.translation.tolist()
+    # R^T R - I entry by entry (columns u, v, w); NaN fails every comparison: catches non-finite R
+    gram_dev = (a * a + d * d + g * g - 1.0, b * b + e * e + h * h - 1.0, c * c + f * f + i * i - 1.0,
+                a * b + d * e + g * h, a * c + d * f + g * i, b * c + e * f + h * i)
+    ok = all(-1e-9 <= x <= 1e-9 for x in gram_dev)
+    if not (ok and math.isfinite(px * px + py * py + pz * pz)):
         raise RobotModelError(f"{what}: pose is not finite with an orthonormal rotation")
-    if _det3(R) < 0.0:
+    if a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) < 0.0:
         raise RobotModelError(f"{what}: rotation has det -1 (a reflection), expected det +1")
     return X
-
-
-def _det3(R: np.ndarray) -> float:
-    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
-    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
-
-
-_EYE3 = np.eye(3)
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

@@ -84,9 +84,10 @@ class KinematicsCore:
 
     def apply_increment(self, dp_W: np.ndarray, drot_W: np.ndarray) -> bool:
         """Add an operator increment (m, rad rotation vector) to the target; False if not finite."""
-        if not (np.all(np.isfinite(dp_W)) and np.all(np.isfinite(drot_W))):
+        values = [*dp_W.tolist(), *drot_W.tolist()]  # plain floats: ~10x cheaper than numpy reductions on 3 values
+        if not all(map(math.isfinite, values)):
             return False
-        if not (np.any(dp_W) or np.any(drot_W)):
+        if not any(values):
             return True  # a zero increment (clutch held, stylus still) leaves the target as it is
         self.settled = False
         self.X_W_target = pin.SE3(pin.exp3(np.asarray(drot_W, float)) @ self.X_W_target.rotation,

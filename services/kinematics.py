@@ -28,6 +28,7 @@ liveliness token appears (late joiners — the physics, the FMU — get the home
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import threading
 import time
@@ -120,7 +121,7 @@ class KinematicsService(Service):
     def on_command(self, msg: OperatorCommand) -> None:
         """Compose the increment into the target; lockstep: solve and publish now."""
         dp, drot = msg.dp_W.numpy(), msg.drot_W.numpy()
-        if not (np.all(np.isfinite(dp)) and np.all(np.isfinite(drot))):
+        if not all(map(math.isfinite, [*dp.tolist(), *drot.tolist()])):
             # the increment is dropped, the step still answered (a lockstep chain must not stall)
             self._warn("nan", f"gateway/operator_command step {msg.step}: non-finite increment dropped")
             dp, drot = _ZERO3, _ZERO3
