@@ -514,6 +514,107 @@ def band_solve(L, start, b, block=0):
 
 
 @njit(cache=True, error_model="numpy")
+def node_cholesky(band, start_node):
+    """`band_cholesky(band, 6 * start_node, 6)` node by node: the same factor, bit for bit.
+
+    The beam's matrix is block tridiagonal in 6x6 node blocks; in band storage (band[r, t] =
+    A[r, r - t]) node i's rows hold its diagonal block D_i and the coupling B_i to node i-1.
+    Per node: C = B_i L_{i-1}^-T (the factor's coupling block), D_i - C C^T, then the Cholesky of
+    that 6x6 block. Every entry receives the same subtractions in the same order as in the
+    column-by-column band factorisation; fixed 6-wide loops on local copies compile to
+    independent multiply-adds (no strided band indexing in the inner loops).
+    Returns False if a pivot is not positive.
+    """
+    n = band.shape[0] // 6
+    Lp = np.zeros((6, 6))  # the previous node's diagonal factor block
+    Ct = np.zeros((6, 6))  # the coupling block C of the factor, transposed
+    D = np.zeros((6, 6))
+    for i in range(start_node, n):
+        r0 = 6 * i
+        for a in range(6):
+            for c in range(a + 1):
+                D[a, c] = band[r0 + a, a - c]
+        if i > start_node:
+            for a in range(6):
+                for b in range(6):
+                    Ct[b, a] = band[r0 + a, 6 + a - b]  # C transposed: the inner loops run along rows
+            for b in range(6):  # C = B L_{i-1}^-T, column by column (right-looking)
+                d = Lp[b, b]
+                for a in range(6):
+                    Ct[b, a] /= d
+                for u in range(b + 1, 6):
+                    lu = Lp[u, b]
+                    for a in range(6):
+                        Ct[u, a] -= Ct[b, a] * lu
+            for b in range(6):  # D -= C C^T, column b of C at a time (the band order)
+                for a in range(6):
+                    cab = Ct[b, a]
+                    for c in range(a + 1):
+                        D[a, c] -= cab * Ct[b, c]
+            for a in range(6):
+                for b in range(6):
+                    band[r0 + a, 6 + a - b] = Ct[b, a]
+        for b in range(6):  # the diagonal block's own Cholesky
+            d = D[b, b]
+            if not d > 0.0:
+                return False
+            d = math.sqrt(d)
+            D[b, b] = d
+            for t in range(b + 1, 6):
+                D[t, b] /= d
+            for t in range(b + 1, 6):
+                ltb = D[t, b]
+                for u in range(b + 1, t + 1):
+                    D[t, u] -= ltb * D[u, b]
+        for a in range(6):
+            for c in range(a + 1):
+                band[r0 + a, a - c] = D[a, c]
+                Lp[a, c] = D[a, c]
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def node_solve(L, start_node, b):
+    """`band_solve(L, 6 * start_node, b, 6)` node by node (L from `node_cholesky`): the same
+    numbers, bit for bit; b[:6 * start_node] untouched."""
+    n = L.shape[0] // 6
+    x = np.zeros(6)
+    xp = np.zeros(6)  # the previous node's solved values
+    for i in range(start_node, n):  # forward: L y = b
+        r0 = 6 * i
+        for a in range(6):
+            x[a] = b[r0 + a]
+        if i > start_node:
+            for c in range(6):
+                for a in range(6):
+                    x[a] -= L[r0 + a, 6 + a - c] * xp[c]
+        for c in range(6):
+            v = x[c] / L[r0 + c, 0]
+            x[c] = v
+            for a in range(c + 1, 6):
+                x[a] -= L[r0 + a, a - c] * v
+        for a in range(6):
+            b[r0 + a] = x[a]
+            xp[a] = x[a]
+    for i in range(n - 1, start_node - 1, -1):  # backward: L^T x = y
+        r0 = 6 * i
+        for a in range(6):
+            x[a] = b[r0 + a]
+        if i < n - 1:
+            for c in range(5, -1, -1):
+                for a in range(6):
+                    x[a] -= L[r0 + 6 + c, 6 + c - a] * xp[c]
+        for c in range(5, -1, -1):
+            v = x[c] / L[r0 + c, 0]
+            x[c] = v
+            for a in range(c):
+                x[a] -= L[r0 + c, c - a] * v
+        for a in range(6):
+            b[r0 + a] = x[a]
+            xp[a] = x[a]
+
+
+@njit(cache=True, error_model="numpy")
 def band_matvec(band, x, out):
     """out = A x for the symmetric band matrix A (all rows)."""
     N = band.shape[0]

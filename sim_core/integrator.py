@@ -171,7 +171,7 @@ def _factor_sym(band, chol, shift0):
         chol[:, :] = band
         for r in range(6, N):
             chol[r, 0] += shift
-        if K.band_cholesky(chol, 6, 6):
+        if K.node_cholesky(chol, 1):
             return True
         shift = max(10.0 * shift, shift0)
     return False
@@ -253,7 +253,7 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
             return False
         for r in range(N):
             dq[r] = -resid[r] if r >= 6 else 0.0
-        K.band_solve(chol, 6, dq, 6)
+        K.node_solve(chol, 1, dq)
         xmax, rmax, scale = _step_size(dq, n, max_rot_step, max_dx_step)
         if not (rmax < 1e30 and xmax < 1e30):
             info[0] = it + 1

@@ -68,3 +68,34 @@ def test_block_tridiagonal_factor_and_solve_equal_the_general_ones() -> None:
     K.band_solve(general, 6, x1)
     K.band_solve(blocked, 6, x2, 6)
     np.testing.assert_array_equal(x1, x2)
+
+
+def test_node_block_factor_and_solve_equal_the_band_ones_bit_for_bit() -> None:
+    """`node_cholesky` / `node_solve` (the Newton loop's kernels, 6x6 node blocks) give the numbers
+    of `band_cholesky` / `band_solve` with block=6, bit for bit, and match dense numpy."""
+    band, dense = random_spd_band(120, K.BW, seed=11)
+    for i in range(120):
+        for k in range(K.BW + 1):
+            if (i - k) // 6 < i // 6 - 1:
+                band[i, k] = 0.0
+                dense[i, i - k] = dense[i - k, i] = 0.0
+    by_band, by_node = band.copy(), band.copy()
+    assert K.band_cholesky(by_band, 6, 6) and K.node_cholesky(by_node, 1)
+    np.testing.assert_array_equal(by_band, by_node)  # rows of node 0 untouched by both
+    b = np.random.default_rng(6).normal(size=120)
+    x1, x2 = b.copy(), b.copy()
+    K.band_solve(by_band, 6, x1, 6)
+    K.node_solve(by_node, 1, x2)
+    np.testing.assert_array_equal(x1, x2)
+    np.testing.assert_array_equal(x2[:6], b[:6])
+    np.testing.assert_allclose(x2[6:], np.linalg.solve(dense[6:, 6:], b[6:]), rtol=1e-12, atol=1e-14)
+
+
+def test_node_cholesky_rejects_an_indefinite_matrix() -> None:
+    band, _ = random_spd_band(60, K.BW, seed=12)
+    for i in range(60):
+        for k in range(K.BW + 1):
+            if (i - k) // 6 < i // 6 - 1:
+                band[i, k] = 0.0
+    band[40, 0] = -1.0
+    assert not K.node_cholesky(band.copy(), 1)
