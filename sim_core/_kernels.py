@@ -628,6 +628,25 @@ def band_matvec(band, x, out):
 
 
 @njit(cache=True, error_model="numpy")
+def node_matvec(band, x, out):
+    """out = A x, the `band_matvec` of a matrix with the beam's 6x6 node-block tridiagonal
+    structure: each out[r] gathers the same products in the same order (its row's entries, then
+    its column's), skipping the entries beyond the neighbouring node's block, which are zero."""
+    N = band.shape[0]
+    bw = band.shape[1] - 1
+    for r in range(N):
+        a = r % 6
+        xr = x[r]
+        acc = 0.0
+        acc += band[r, 0] * xr
+        for k in range(1, min(a + 6, r) + 1):
+            acc += band[r, k] * x[r - k]
+        for t in range(1, min(11 - a, bw, N - 1 - r) + 1):
+            acc += band[r + t, t] * x[r + t]
+        out[r] = acc
+
+
+@njit(cache=True, error_model="numpy")
 def update_configuration(p, R, dx, start_node):
     """Apply a DOF increment: p_i += dx_t, R_i <- R_i exp(dx_r) for nodes >= start_node."""
     n = p.shape[0]

@@ -78,7 +78,7 @@ def _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, 
             for a in range(3):
                 ws_dq[6 * i + a] = dxw[i, a]
                 ws_dq[6 * i + 3 + a] = dthb[i, a]
-        K.band_matvec(ws_kn, ws_dq, ws_tmp)
+        K.node_matvec(ws_kn, ws_dq, ws_tmp)
     else:
         ws_tmp[:] = kdq
     for i in range(n):
@@ -110,7 +110,7 @@ def _merit_rest(dxw, dthb, v_n, w_n, mass, inertia, f_ext, dt, alpha, beta, stat
             phi += inertia[i, a] * (0.5 * cm * dthb[i, a] ** 2 - w_n[i, a] * dthb[i, a] / dt)
             work_dq[6 * i + a] = dxw[i, a]
             work_dq[6 * i + 3 + a] = dthb[i, a]
-    K.band_matvec(kn, work_dq, work_out)
+    K.node_matvec(kn, work_dq, work_out)
     s = 0.0
     for r in range(6 * n):
         s += work_dq[r] * work_out[r]
@@ -122,7 +122,7 @@ def _base_rows(p, R, p_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0
                dxw, dthb, out):
     """Rows 0..5 of the dynamic residual (node 0: the gripper wrench, body moment) at (p, R) with
     the increments dxw/dthb already there, into out[0:6]: the same terms, in the same order, as
-    `_residual` (element 0 is the only one touching node 0; K_n dq as `band_matvec` sums it)."""
+    `_residual` (element 0 is the only one touching node 0; K_n dq as `node_matvec` sums it)."""
     g = np.empty(12)
     nm = np.empty(3)
     mm = np.empty(3)

@@ -99,3 +99,18 @@ def test_node_cholesky_rejects_an_indefinite_matrix() -> None:
                 band[i, k] = 0.0
     band[40, 0] = -1.0
     assert not K.node_cholesky(band.copy(), 1)
+
+
+def test_node_matvec_equals_band_matvec_bit_for_bit() -> None:
+    band, dense = random_spd_band(120, K.BW, seed=13)
+    for i in range(120):
+        for k in range(K.BW + 1):
+            if (i - k) // 6 < i // 6 - 1:
+                band[i, k] = 0.0
+                dense[i, i - k] = dense[i - k, i] = 0.0
+    x = np.random.default_rng(8).normal(size=120)
+    by_band, by_node = np.empty(120), np.empty(120)
+    K.band_matvec(band, x, by_band)
+    K.node_matvec(band, x, by_node)
+    np.testing.assert_array_equal(by_band, by_node)
+    np.testing.assert_allclose(by_node, dense @ x, rtol=1e-13, atol=1e-12)
