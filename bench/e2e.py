@@ -16,6 +16,10 @@ Before the stack starts, ``machine_floor_before_start`` measures what the machin
 1 kHz loop (wake-up lateness of a 1 ms sleep loop, the CPU a wake-up costs, gaps in a busy loop):
 on a shared virtual machine this floor can exceed the latency target by itself.
 
+``cpu_share_of_one_core`` is the CPU each process of the stack (the launcher's children, the
+launcher, the C client) used over the measured window, from ``/proc``, as a fraction of one core:
+on a machine the stack saturates, it says which process takes the cores.
+
 ``--hops`` also subscribes to every topic of the chain and reports, per topic, the age of the
 device sample a message descends from when it was published (``stamp_ns - trace_ns``; all stamps
 are CLOCK_MONOTONIC of this host): where along the chain the latency accumulates. The extra
