@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg.lapack import dposv
+from numba import njit
 
 LOCAL = pin.ReferenceFrame.LOCAL
 
@@ -93,9 +93,11 @@ class DLSSolver:
         self.winv = 1.0 / np.asarray(weights, dtype=float)
         self.scale = np.array([1.0, 1.0, 1.0] + [params.rotation_length] * 3)
         self._scale_col = self.scale[:, None].copy()
-        self._eye6 = np.eye(6)
-        self._winv_free = np.empty(n)
-        self._dq = np.empty(n)
+        # load (or compile, once per machine: numba's cache) the step kernel now, not on the first
+        # tick; with read-only bounds, as CatheterRobot passes its limits (a numba type of their own)
+        lo, hi = np.full(n, -1.0), np.full(n, 1.0)
+        lo.flags.writeable = hi.flags.writeable = False
+        _box_step(np.zeros((6, n)), np.zeros(6), 1.0, np.zeros(n), lo, hi, self.winv)
 
     def error(self, q: np.ndarray, target: pin.SE3) -> tuple[pin.SE3, np.ndarray]:
         """FK + joint Jacobians at q; return (X_gripper_target, e (6,) local log6 error)."""
@@ -148,27 +150,112 @@ class DLSSolver:
     def _box_step(self, J: np.ndarray, e: np.ndarray, lam: float, q: np.ndarray,
                   lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
         """Weighted DLS step with the active set: joints leaving [lb, ub] are put on the bound."""
-        winv, fixed = self._winv_free, self._dq
-        winv[:] = self.winv
-        fixed[:] = 0.0
-        r = e
-        for _ in range(q.shape[0]):
-            dq = winv * (J.T @ _spd_solve((J * winv) @ J.T + lam * self._eye6, r))
-            q_try = q + dq + fixed
-            low, high = q_try < lb, q_try > ub
-            if not (low | high).any():
-                return dq + fixed
-            fixed[low], fixed[high] = lb[low] - q[low], ub[high] - q[high]
-            winv[low | high] = 0.0
-            r = e - J @ fixed
-        return fixed.copy()
+        return _box_step(J, e, lam, q, lb, ub, self.winv)
 
 
-def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """x = A^-1 b for the symmetric positive definite DLS matrix (LAPACK posv: ~10x less
-    call overhead than numpy.linalg.solve at 6x6); falls back to a general solve."""
-    _, x, info = dposv(A, b)
-    return x if info == 0 else np.linalg.solve(A, b)
+@njit(cache=True)
+def _box_step(J, e, lam, q, lb, ub, winv_all):  # noqa: ANN001, ANN202 -- numba kernel
+    """`DLSSolver._box_step`, compiled: dq = W^-1 J^T (J W^-1 J^T + lam I)^-1 r over the free
+    joints; a joint whose update would leave [lb, ub] is put on its bound and dropped, and the step
+    re-solved (at most n times). For 7 joints this is a few hundred multiply-adds: compiled, a
+    fraction of the call overhead of the numpy expressions it replaces."""
+    m, n = J.shape
+    winv = winv_all.copy()
+    fixed = np.zeros(n)
+    r = e.copy()
+    A = np.empty((m, m))
+    x = np.empty(m)
+    dq = np.zeros(n)
+    for _ in range(n):
+        for a in range(m):
+            for b in range(a + 1):
+                acc = 0.0
+                for k in range(n):
+                    acc += J[a, k] * winv[k] * J[b, k]
+                A[a, b] = acc
+                A[b, a] = acc
+            A[a, a] += lam
+        _spd_solve_small(A, r, x)
+        out = False
+        for k in range(n):
+            acc = 0.0
+            for a in range(m):
+                acc += J[a, k] * x[a]
+            dq[k] = winv[k] * acc
+            q_try = q[k] + dq[k] + fixed[k]
+            if q_try < lb[k] or q_try > ub[k]:
+                out = True
+        if not out:
+            return dq + fixed
+        for k in range(n):
+            q_try = q[k] + dq[k] + fixed[k]
+            if q_try < lb[k]:
+                fixed[k] = lb[k] - q[k]
+                winv[k] = 0.0
+            elif q_try > ub[k]:
+                fixed[k] = ub[k] - q[k]
+                winv[k] = 0.0
+        for a in range(m):
+            acc = 0.0
+            for k in range(n):
+                acc += J[a, k] * fixed[k]
+            r[a] = e[a] - acc
+    return fixed.copy()
+
+
+@njit(cache=True)
+def _spd_solve_small(A, b, x):  # noqa: ANN001, ANN202 -- numba kernel
+    """x = A^-1 b for the small symmetric positive definite DLS matrix (Cholesky); Gaussian
+    elimination with partial pivoting if a pivot is not positive (singular J, tiny damping)."""
+    m = A.shape[0]
+    L = np.zeros((m, m))
+    spd = True
+    for j in range(m):
+        d = A[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            spd = False
+            break
+        L[j, j] = np.sqrt(d)
+        for i in range(j + 1, m):
+            v = A[i, j]
+            for k in range(j):
+                v -= L[i, k] * L[j, k]
+            L[i, j] = v / L[j, j]
+    if spd:
+        for i in range(m):  # L y = b
+            v = b[i]
+            for k in range(i):
+                v -= L[i, k] * x[k]
+            x[i] = v / L[i, i]
+        for i in range(m - 1, -1, -1):  # L^T x = y
+            v = x[i]
+            for k in range(i + 1, m):
+                v -= L[k, i] * x[k]
+            x[i] = v / L[i, i]
+        return
+    M = A.copy()
+    y = b.copy()
+    for j in range(m):
+        piv = j
+        for i in range(j + 1, m):
+            if abs(M[i, j]) > abs(M[piv, j]):
+                piv = i
+        if piv != j:
+            for k in range(m):
+                M[j, k], M[piv, k] = M[piv, k], M[j, k]
+            y[j], y[piv] = y[piv], y[j]
+        for i in range(j + 1, m):
+            f = M[i, j] / M[j, j] if M[j, j] != 0.0 else 0.0
+            for k in range(j, m):
+                M[i, k] -= f * M[j, k]
+            y[i] -= f * y[j]
+    for i in range(m - 1, -1, -1):
+        v = y[i]
+        for k in range(i + 1, m):
+            v -= M[i, k] * x[k]
+        x[i] = v / M[i, i] if M[i, i] != 0.0 else 0.0
 
 
 def _cost(e: np.ndarray, scale: np.ndarray) -> float:
