@@ -126,7 +126,7 @@ class DLSSolver:
             accepted = False
             while mu < 1e12:
                 lam = mu * (p.damping_min + p.damping_gain * cost)
-                dq = self._box_step(Js, es, lam, q, lb, ub)
+                dq = _box_step(Js, es, lam, q, lb, ub, self.winv)
                 r = es - Js @ dq
                 if cost - float(r @ r) <= p.stall_ratio * cost:
                     return q, it, X_err  # the linear model promises nothing: (constrained) optimum
@@ -147,15 +147,10 @@ class DLSSolver:
                 return q, it, X_err
         return q, it, X_err
 
-    def _box_step(self, J: np.ndarray, e: np.ndarray, lam: float, q: np.ndarray,
-                  lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
-        """Weighted DLS step with the active set: joints leaving [lb, ub] are put on the bound."""
-        return _box_step(J, e, lam, q, lb, ub, self.winv)
-
 
 @njit(cache=True)
 def _box_step(J, e, lam, q, lb, ub, winv_all):  # noqa: ANN001, ANN202 -- numba kernel
-    """`DLSSolver._box_step`, compiled: dq = W^-1 J^T (J W^-1 J^T + lam I)^-1 r over the free
+    """Weighted DLS step with the active set, compiled: dq = W^-1 J^T (J W^-1 J^T + lam I)^-1 r over the free
     joints; a joint whose update would leave [lb, ub] is put on its bound and dropped, and the step
     re-solved (at most n times). For 7 joints this is a few hundred multiply-adds: compiled, a
     fraction of the call overhead of the numpy expressions it replaces."""

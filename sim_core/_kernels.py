@@ -455,7 +455,8 @@ def assemble_beam(p, R, l0, Cg, Ck, gam0, kap0, grad, band, nm_out, mm_out, mode
 
 @njit(cache=True, error_model="numpy")
 def band_cholesky(band, start, block=0):
-    """In-place lower Cholesky of the symmetric band matrix restricted to rows/cols >= start.
+    """In-place lower Cholesky of the symmetric band matrix restricted to rows/cols >= start
+    (the general kernel and the reference of `node_cholesky`, which the Newton loop uses).
 
     Right-looking: each column is scaled, then its outer product is subtracted from the trailing
     band. The updates are independent multiply-adds (no dot-product chain, whose add latency bound
@@ -492,7 +493,7 @@ def band_cholesky(band, start, block=0):
 @njit(cache=True, error_model="numpy")
 def band_solve(L, start, b, block=0):
     """Solve (L L^T) x = b in place on b[start:], L from band_cholesky (column-oriented sweeps;
-    ``block`` as there)."""
+    ``block`` as there). The reference of `node_solve`, which the Newton loop uses."""
     N = L.shape[0]
     bw = L.shape[1] - 1
     for i in range(start, N):
@@ -616,7 +617,7 @@ def node_solve(L, start_node, b):
 
 @njit(cache=True, error_model="numpy")
 def band_matvec(band, x, out):
-    """out = A x for the symmetric band matrix A (all rows)."""
+    """out = A x for the symmetric band matrix A (all rows); the reference of `node_matvec`."""
     N = band.shape[0]
     bw = band.shape[1] - 1
     out[:] = 0.0

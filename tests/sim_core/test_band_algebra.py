@@ -22,6 +22,18 @@ def random_spd_band(n_rows: int, bw: int, seed: int) -> tuple[np.ndarray, np.nda
     return band, dense
 
 
+def random_block_tridiagonal(n_rows: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """`random_spd_band` with the beam's structure: node i (6 rows) couples to nodes i-1..i+1 only
+    (the entries beyond the neighbouring node's block are zero, in band and dense form)."""
+    band, dense = random_spd_band(n_rows, K.BW, seed)
+    for i in range(n_rows):
+        for k in range(K.BW + 1):
+            if (i - k) // 6 < i // 6 - 1:
+                band[i, k] = 0.0
+                dense[i, i - k] = dense[i - k, i] = 0.0
+    return band, dense
+
+
 @pytest.mark.parametrize("start", [0, 6])
 def test_band_cholesky_and_solve_match_dense(start: int) -> None:
     band, dense = random_spd_band(120, K.BW, seed=3 + start)
@@ -55,11 +67,7 @@ def test_band_matvec_matches_dense() -> None:
 def test_block_tridiagonal_factor_and_solve_equal_the_general_ones() -> None:
     """With block=6 the kernels skip the entries beyond the neighbouring node's block, which are
     zero in a block-tridiagonal matrix and in its factor: the same numbers, bit for bit."""
-    band, dense = random_spd_band(120, K.BW, seed=9)
-    for i in range(120):  # keep the beam's structure: node i couples to nodes i-1..i+1 only
-        for k in range(K.BW + 1):
-            if (i - k) // 6 < i // 6 - 1:
-                band[i, k] = 0.0
+    band, _ = random_block_tridiagonal(120, seed=9)
     general, blocked = band.copy(), band.copy()
     assert K.band_cholesky(general, 6) and K.band_cholesky(blocked, 6, 6)
     np.testing.assert_array_equal(general, blocked)
@@ -73,12 +81,7 @@ def test_block_tridiagonal_factor_and_solve_equal_the_general_ones() -> None:
 def test_node_block_factor_and_solve_equal_the_band_ones_bit_for_bit() -> None:
     """`node_cholesky` / `node_solve` (the Newton loop's kernels, 6x6 node blocks) give the numbers
     of `band_cholesky` / `band_solve` with block=6, bit for bit, and match dense numpy."""
-    band, dense = random_spd_band(120, K.BW, seed=11)
-    for i in range(120):
-        for k in range(K.BW + 1):
-            if (i - k) // 6 < i // 6 - 1:
-                band[i, k] = 0.0
-                dense[i, i - k] = dense[i - k, i] = 0.0
+    band, dense = random_block_tridiagonal(120, seed=11)
     by_band, by_node = band.copy(), band.copy()
     assert K.band_cholesky(by_band, 6, 6) and K.node_cholesky(by_node, 1)
     np.testing.assert_array_equal(by_band, by_node)  # rows of node 0 untouched by both
@@ -92,22 +95,13 @@ def test_node_block_factor_and_solve_equal_the_band_ones_bit_for_bit() -> None:
 
 
 def test_node_cholesky_rejects_an_indefinite_matrix() -> None:
-    band, _ = random_spd_band(60, K.BW, seed=12)
-    for i in range(60):
-        for k in range(K.BW + 1):
-            if (i - k) // 6 < i // 6 - 1:
-                band[i, k] = 0.0
+    band, _ = random_block_tridiagonal(60, seed=12)
     band[40, 0] = -1.0
     assert not K.node_cholesky(band.copy(), 1)
 
 
 def test_node_matvec_equals_band_matvec_bit_for_bit() -> None:
-    band, dense = random_spd_band(120, K.BW, seed=13)
-    for i in range(120):
-        for k in range(K.BW + 1):
-            if (i - k) // 6 < i // 6 - 1:
-                band[i, k] = 0.0
-                dense[i, i - k] = dense[i - k, i] = 0.0
+    band, dense = random_block_tridiagonal(120, seed=13)
     x = np.random.default_rng(8).normal(size=120)
     by_band, by_node = np.empty(120), np.empty(120)
     K.band_matvec(band, x, by_band)
