@@ -29,6 +29,7 @@ from protocol.messages import (
     ServiceStatus,
     SimControl,
     StepTick,
+    optional_fields,
     validate,
 )
 
@@ -36,5 +37,6 @@ __all__ = [
     "MESSAGE_TYPES", "SCHEMA_VERSION", "AnyMessage", "Array", "BaseWrench", "CatheterState",
     "ContactForces", "DecodeError", "DeviceState", "ForceHandlingCommand", "GripperPose",
     "HapticForce", "JointState", "Message", "OperatorCommand", "RenderedForce", "ServiceStatus", "SimControl",
-    "StepTick", "decode", "decode_any", "encode", "keys", "to_array", "validate",
+    "StepTick", "decode", "decode_any", "encode", "keys", "optional_fields", "to_array",
+    "validate",
 ]

@@ -12,6 +12,7 @@ Schema evolution: a field may only be appended, and it must have a default.
 """
 from __future__ import annotations
 
+import functools
 from typing import ClassVar, Union
 
 import msgspec
@@ -19,7 +20,7 @@ import msgspec
 from protocol.arrays import DTYPE_NAMES, Array, array_problem
 
 #: Bumped when fields are appended; old bytes must still decode (see tests/protocol/fixtures).
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 
 ArraySpec = tuple[str, tuple[int | str, ...]]
 
@@ -39,6 +40,8 @@ class Message(msgspec.Struct, frozen=True, tag=True, kw_only=True):
     """
 
     ARRAYS: ClassVar[dict[str, ArraySpec]] = {}
+    #: schema version that appended each field after version 1 (older bytes decode to its default)
+    SINCE: ClassVar[dict[str, int]] = {"trace_ns": 2}
 
     schema_version: int = SCHEMA_VERSION
     seq: int = 0
@@ -149,17 +152,23 @@ class ContactForces(Message, frozen=True, kw_only=True):
         point_W: contact point on the vessel wall (k, 3), m.
         normal_W: unit contact normal pointing into the vessel lumen (k, 3).
         force_W: force on the catheter (k, 3), N.
+        base_force_W: the step's base wrench force (3,), N, as in its `BaseWrench`; None when the
+            producer does not send it (schema 3). A consumer that finds it needs no `BaseWrench`.
+        base_torque_W: the step's base wrench torque (3,), N·m; None with ``base_force_W``.
     """
 
     ARRAYS: ClassVar[dict[str, ArraySpec]] = {
         "node": ("i4", ("k",)), "point_W": ("f8", ("k", 3)), "normal_W": ("f8", ("k", 3)),
-        "force_W": ("f8", ("k", 3))}
+        "force_W": ("f8", ("k", 3)), "base_force_W": ("f8", (3,)), "base_torque_W": ("f8", (3,))}
+    SINCE: ClassVar[dict[str, int]] = {**Message.SINCE, "base_force_W": 3, "base_torque_W": 3}
 
     n_nodes: int
     node: Array
     point_W: Array
     normal_W: Array
     force_W: Array
+    base_force_W: Array | None = None
+    base_torque_W: Array | None = None
 
 
 class BaseWrench(Message, frozen=True, kw_only=True):
@@ -270,6 +279,12 @@ def fmt_shape(shape: tuple[int | str, ...]) -> str:
     return "(" + ",".join(map(str, shape)) + ("," if len(shape) == 1 else "") + ")"
 
 
+@functools.cache
+def optional_fields(type_: type[Message]) -> frozenset[str]:
+    """Names of the fields of ``type_`` whose default is None."""
+    return frozenset(f.name for f in msgspec.structs.fields(type_) if f.default is None)
+
+
 def field_problem(msg: Message) -> str:
     """Return "" if every `Array` field of ``msg`` has its declared dtype and shape, else why not.
 
@@ -280,6 +295,10 @@ def field_problem(msg: Message) -> str:
     sizes: dict[str, int] = {}
     for name, (dtype, spec) in msg.ARRAYS.items():
         value = getattr(msg, name)
+        if value is None:
+            if name in optional_fields(type(msg)):
+                continue  # an optional array the producer did not send
+            return f"field {name}: expected an array, got None"
         if dtype == "list":
             shape: tuple[int, ...] = (len(value),)
         else:

@@ -34,7 +34,7 @@ from mcap.reader import NonSeekingReader
 from mcap.writer import CompressionType, Writer
 
 import protocol
-from protocol import Array, DecodeError, Message
+from protocol import Array, DecodeError, Message, optional_fields
 
 log = logging.getLogger(__name__)
 
@@ -103,6 +103,8 @@ def json_view_schema(type_: type[Message]) -> dict[str, Any]:
         if dtype == "list":
             continue
         props[name] = _array_schema(dtype, shape)
+        if name in optional_fields(type_):  # absent: null
+            props[name]["type"] = ["array", "null"]
     body["properties"] = props
     body["title"] = f"cathlab.{type_.__name__}"
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", **body}

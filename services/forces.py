@@ -2,14 +2,16 @@
 
 Subscribes:
     ``physics/contacts`` (ContactForces) — every contact of step k, N on the catheter;
-    ``physics/base_wrench`` (BaseWrench) — gripper-on-catheter wrench of step k (mode 4);
+    ``physics/base_wrench`` (BaseWrench) — gripper-on-catheter wrench of step k (mode 4), only
+    while the ContactForces do not carry it (see below);
     ``physics/catheter_state`` (CatheterState) — latest node positions, for the application point;
     ``gateway/force_command`` and ``viewer/force_command`` (ForceHandlingCommand) — mode/grouping.
 Publishes:
     ``forces/haptic_force`` (HapticForce) — one per ContactForces, with its ``step`` and
     ``sim_time``; ``forces/status`` (ServiceStatus) with ``info``: steps, held_for_wrench,
     missing_wrench, ignored_commands, bad_contacts, mode, grouping, haptic_force_N (|latest
-    rendered force|), max_haptic_force_N, stale_steps.
+    rendered force|), max_haptic_force_N, stale_steps, wrench_subscribed (1 while the BaseWrench
+    subscription is held).
 
 Clocks: in lockstep every ContactForces is answered as it arrives. In realtime the wrench and
 contact streams are polled every 0.5 ms (`POLL_HZ`) and only the newest waiting ContactForces is
@@ -26,10 +28,14 @@ feels). A mode or grouping change moves the rendered force and point linearly, o
 ``blend_time_s`` of sim time, from the values published just before the change to the new mode's
 live output (``blending=True`` meanwhile).
 
-Contacts and base wrench of a step are paired by ``step`` whatever their arrival order: physics
-publishes the wrench first; if contacts come first while mode 4 is on, they are held until the
-wrench of their step arrives (or, if it never does, until the next step's contacts, when the
-latest wrench is used and ``missing_wrench`` counted).
+The base wrench of a step: cathlab's physics sends it inside ContactForces (``base_force_W``,
+schema 3). The service subscribes to ``physics/base_wrench`` at start and drops that subscription
+at the first ContactForces that carries it (the physics then delivers its BaseWrench to nobody:
+one delivery per step less, ~0.1 ms of CPU); a ContactForces without it (another producer) brings
+the subscription back. From BaseWrench, contacts and base wrench of a step are paired by ``step``
+whatever their arrival order: physics publishes the wrench first; if contacts come first while
+mode 4 is on, they are held until the wrench of their step arrives (or, if it never does, until
+the next step's contacts, when the latest wrench is used and ``missing_wrench`` counted).
 """
 from __future__ import annotations
 
@@ -57,7 +63,7 @@ from services._forces_render import (
     StepPairer,
     point_at_node,
 )
-from services.runtime import Service, add_runtime_args
+from services.runtime import Service, Subscriber, add_runtime_args
 from sim_core.forces import GROUPING_MODELS, MODES
 
 __all__ = ["WRENCH_HISTORY", "ForcesConfigError", "ForcesParams", "ForcesService", "HapticRenderer",
@@ -106,7 +112,10 @@ class ForcesService(Service):
         polled = self.clock == "realtime"  # realtime: the newest step wins (module docstring)
         self._inbox: list[ContactForces] = []
         self._stale = 0
-        self.subscribe("physics", "base_wrench", BaseWrench, self._on_wrench, qos="realtime", polled=polled)
+        self._polled = polled
+        self._wrench_sub: Subscriber[BaseWrench] | None = None
+        self._wrench_wanted = True  # False once the ContactForces carry the base wrench
+        self._sync_wrench_subscription()
         self.subscribe("physics", "contacts", ContactForces, self._inbox.append if polled else self._on_contacts,
                        qos="realtime", polled=polled)
         self.subscribe("physics", "catheter_state", CatheterState, self._on_state, qos="data")
@@ -124,12 +133,28 @@ class ForcesService(Service):
 
     def _on_contacts(self, msg: ContactForces) -> None:
         with self._lock:
-            for contacts, base in self.pairer.add_contacts(msg, self.renderer.needs_base):
+            ready = []
+            self._wrench_wanted = msg.base_force_W is None
+            if msg.base_force_W is not None:  # its own step's wrench: stored first, so it pairs at once
+                ready = self.pairer.add_wrench(msg.step, msg.base_force_W.numpy())
+            for contacts, base in ready + self.pairer.add_contacts(msg, self.renderer.needs_base):
                 self._publish(contacts, base)
+
+    def _sync_wrench_subscription(self) -> None:
+        """Hold the BaseWrench subscription exactly while it is wanted (in the service's own
+        thread: never undeclared from inside a Zenoh callback)."""
+        if self._wrench_wanted and self._wrench_sub is None:
+            self._wrench_sub = self.subscribe("physics", "base_wrench", BaseWrench, self._on_wrench,
+                                              qos="realtime", polled=self._polled)
+        elif not self._wrench_wanted and self._wrench_sub is not None:
+            self._wrench_sub.close()
+            self._wrench_sub = None
+            self.log.info("the contacts carry the base wrench: BaseWrench subscription dropped")
 
     def loop(self) -> None:
         if self.clock == "lockstep":
-            self.stop_event.wait()
+            while not self.stop_event.wait(0.05):
+                self._sync_wrench_subscription()
         else:
             self.rate_loop(POLL_HZ, self._poll)
 
@@ -142,6 +167,8 @@ class ForcesService(Service):
             self._stale += len(self._inbox) - 1
             self._inbox.clear()
             self._on_contacts(newest)
+            if self._wrench_wanted != (self._wrench_sub is not None):
+                self._sync_wrench_subscription()
 
     def _on_state(self, msg: CatheterState) -> None:
         with self._lock:
@@ -190,6 +217,7 @@ class ForcesService(Service):
                 "haptic_force_N": self._force_N,
                 "max_haptic_force_N": self._max_force_N,
                 "stale_steps": float(self._stale),
+                "wrench_subscribed": float(self._wrench_sub is not None),
             }
 
 

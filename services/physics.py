@@ -140,15 +140,18 @@ class PhysicsService(Service):
     def _publish_step(self, trace_ns: int = 0) -> None:
         sim, k, t = self.sim, int(self.sim.step_index), float(self.sim.time)
         force, torque = sim.base_wrench()
-        self.pub_wrench.put(BaseWrench(step=k, sim_time=t, trace_ns=trace_ns, force_W=to_array(force),
-                                       torque_W=to_array(torque)))
+        base_force, base_torque = to_array(force), to_array(torque)
+        self.pub_wrench.put(BaseWrench(step=k, sim_time=t, trace_ns=trace_ns, force_W=base_force,
+                                       torque_W=base_torque))
         c = sim.contacts()
         n = len(c.node)
+        # the base wrench rides along (schema 3): the forces service then needs no BaseWrench
+        # subscription, which saves a delivery per step (~0.1 ms of CPU across the two processes)
         self.pub_contacts.put(ContactForces(
             step=k, sim_time=t, trace_ns=trace_ns, n_nodes=sim.params.n_nodes,
             node=to_array(np.asarray(c.node, np.int32) if n else _EMPTY_I),
             point_W=to_array(c.point if n else _EMPTY_3), normal_W=to_array(c.normal if n else _EMPTY_3),
-            force_W=to_array(c.force if n else _EMPTY_3)))
+            force_W=to_array(c.force if n else _EMPTY_3), base_force_W=base_force, base_torque_W=base_torque))
         if k % self._state_every == 0:
             self._publish_state()
         self.pub_tick.put(StepTick(step=k, sim_time=t, trace_ns=trace_ns))

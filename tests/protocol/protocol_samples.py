@@ -1,7 +1,8 @@
 """One deterministic sample of every message type (used by the tests and make_fixtures.py).
 
 Never change a sample once its fixture is checked in: the fixture test compares the
-decoded old bytes with these values.
+decoded old bytes with these values. A field appended later (``Type.SINCE``) gets its value
+here when it is appended; older fixtures must decode it to its default.
 """
 from __future__ import annotations
 
@@ -45,7 +46,8 @@ def samples() -> dict[str, Message]:
         CatheterState(**HEADER, p_W=to_array(p_W), quat_W=to_array(quat_W), radius=1e-3),
         ContactForces(**HEADER, n_nodes=5, node=to_array(_k), point_W=to_array(p_W[2:] + 1e-3),
                       normal_W=to_array(np.tile([0.0, 0.0, 1.0], (3, 1))),
-                      force_W=to_array(np.array([[0.0, 0.0, 0.5], [0.01, 0.0, 0.25], [0.0, -0.02, 0.125]]))),
+                      force_W=to_array(np.array([[0.0, 0.0, 0.5], [0.01, 0.0, 0.25], [0.0, -0.02, 0.125]])),
+                      base_force_W=to_array([-0.3, 0.0, 0.1]), base_torque_W=to_array([0.0, 1e-3, 0.0])),
         BaseWrench(**HEADER, force_W=to_array([-0.3, 0.0, 0.1]), torque_W=to_array([0.0, 1e-3, 0.0])),
         HapticForce(**HEADER, force_W=to_array([0.2, -0.1, 0.4]), node=3.5, p_W=to_array([0.1, 0.0, 0.0]),
                     mode=1, grouping=0, blending=True),

@@ -99,11 +99,27 @@ def _contacts(**arrays: Array) -> bytes:
      "ContactForces: field point_W: expected shape (k,3), k=1, got (1,4)"),
     ({"force_W": to_array(np.zeros(3))},
      "ContactForces: field force_W: expected shape (k,3), got (3,)"),
+    ({"base_force_W": to_array(np.zeros(2))},
+     "ContactForces: field base_force_W: expected shape (3,), got (2,)"),
 ])
 def test_array_problems_are_named(arrays, message):
     with pytest.raises(DecodeError) as info:
         decode(_contacts(**arrays), ContactForces)
     assert str(info.value) == message
+
+
+def test_an_optional_array_may_be_absent_but_a_required_one_may_not():
+    msg = decode(_contacts(), ContactForces)
+    assert msg.base_force_W is None and msg.base_torque_W is None
+    with_base = decode(_contacts(base_force_W=to_array([1.0, 2.0, 3.0]), base_torque_W=to_array(np.zeros(3))),
+                       ContactForces)
+    assert with_base.base_force_W.numpy().tolist() == [1.0, 2.0, 3.0]
+    with pytest.raises(DecodeError, match=r"^ContactForces: Expected `object`, got `None` - at `\$.force_W`$"):
+        decode(_contacts(force_W=None), ContactForces)
+    bad = ContactForces(n_nodes=3, node=to_array([1]), point_W=None, normal_W=to_array(np.zeros((1, 3))),
+                        force_W=to_array(np.zeros((1, 3))))
+    with pytest.raises(ValueError, match=r"^ContactForces: field point_W: expected an array, got None$"):
+        protocol.validate(bad)
 
 
 def test_joint_names_must_match_joint_count():

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 from protocol_samples import samples
@@ -31,9 +32,13 @@ def test_fixture_decodes_to_the_sample_values(path):
     msg = decode(path.read_bytes(), BY_NAME[name])
     want = samples()[name]
     assert msg.schema_version == version
+    defaults = {f.name: f.default for f in msgspec.structs.fields(type(msg))}
     for field in type(msg).__struct_fields__:
         got, exp = getattr(msg, field), getattr(want, field)
         if field == "schema_version":
+            continue
+        if type(msg).SINCE.get(field, 1) > version:  # appended after these bytes were written
+            assert got == defaults[field], field
             continue
         if isinstance(got, Array):
             np.testing.assert_array_equal(got.numpy(), exp.numpy())
@@ -47,6 +52,12 @@ def test_current_encoding_is_byte_identical_to_the_fixture(path):
     """Changing a type without bumping SCHEMA_VERSION (and adding fixtures) fails here."""
     name, _ = _type_and_version(path)
     assert encode(samples()[name]) == path.read_bytes()
+
+
+def test_appended_fields_name_a_version_after_the_first_and_not_after_the_current():
+    for type_ in MESSAGE_TYPES:
+        assert set(type_.SINCE) <= set(type_.__struct_fields__), type_.__name__
+        assert all(1 < v <= SCHEMA_VERSION for v in type_.SINCE.values()), type_.__name__
 
 
 def test_hand_checked_values_of_one_fixture():

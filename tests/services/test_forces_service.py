@@ -203,6 +203,47 @@ def test_bad_command_is_ignored_and_counted(bus: Bus) -> None:
     assert got is not None and got.info["mode"] == 4  # unchanged
 
 
+def test_base_wrench_inside_the_contacts_needs_no_base_wrench_message(bus: Bus) -> None:
+    bus.gateway_cmd.put(ForceHandlingCommand(mode=4))
+    bus.wait_mode(4)
+    assert bus.status.wait(lambda s: s.info.get("wrench_subscribed") == 1.0, timeout=5.0) is not None
+
+    def carrying(k: int, base_W) -> HapticForce:
+        bus.contacts.put(ContactForces(
+            step=k, sim_time=k * DT, n_nodes=N_NODES, node=to_array(NODE), point_W=to_array(np.zeros((4, 3))),
+            normal_W=to_array(np.zeros((4, 3))), force_W=to_array(FORCE),
+            base_force_W=to_array(np.asarray(base_W, float)), base_torque_W=to_array(np.zeros(3))))
+        msg = bus.haptic.wait(lambda m: m.step == k, timeout=5.0)
+        assert msg is not None, f"no HapticForce for step {k}"
+        return msg
+
+    # mode 4 from the contacts alone: rendered at once (not held), -base at node 0
+    msg = carrying(100, (0.25, 0.0, -0.05))
+    assert msg.mode == 4 and msg.node == 0.0
+    np.testing.assert_allclose(msg.force_W.numpy(), [-0.25, 0.0, 0.05], atol=1e-12)
+    # ... and the service lets go of the BaseWrench stream
+    assert bus.status.wait(lambda s: s.info.get("wrench_subscribed") == 0.0, timeout=5.0) is not None
+    msg = carrying(101, (0.35, 0.0, 0.0))
+    np.testing.assert_allclose(msg.force_W.numpy(), [-0.35, 0.0, 0.0], atol=1e-12)
+
+    # contacts without it again (another producer): the subscription comes back and pairs as before
+    # (a step whose BaseWrench went nowhere is held until the next step's contacts: no waiting on it)
+    k = 102
+    while True:
+        bus.wrench.put(BaseWrench(step=k, sim_time=k * DT, force_W=to_array([0.45, 0.0, 0.0]),
+                                  torque_W=to_array(np.zeros(3))))
+        bus.contacts.put(ContactForces(step=k, sim_time=k * DT, n_nodes=N_NODES, node=to_array(NODE),
+                                       point_W=to_array(np.zeros((4, 3))), normal_W=to_array(np.zeros((4, 3))),
+                                       force_W=to_array(FORCE)))
+        k += 1
+        if bus.status.wait(lambda s: s.info.get("wrench_subscribed") == 1.0, timeout=0.1) is not None:
+            break
+        assert k < 200, "the BaseWrench subscription never came back"
+    msg = bus.step(k + 1, base_W=(0.55, 0.0, 0.0), wrench_first=False)
+    np.testing.assert_allclose(msg.force_W.numpy(), [-0.55, 0.0, 0.0], atol=1e-12)
+    bus.haptic.drain()
+
+
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "services.cli", "forces", *args], capture_output=True, check=False,
                           text=True, timeout=30)
