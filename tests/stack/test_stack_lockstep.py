@@ -137,6 +137,22 @@ def test_button_2_switches_mode_with_a_blend(wall_pair: tuple[StackRun, StackRun
     assert steps.max() < 0.2 * jump   # no jump: the change is spread over the blend
 
 
+def test_the_contacts_carry_the_base_wrench_of_their_step(wall_pair: tuple[StackRun, StackRun]) -> None:
+    run = wall_pair[0]
+    wrench = {m.step: m for m in run.messages("physics", "base_wrench")}
+    contacts = run.messages("physics", "contacts")
+    assert len(contacts) >= 1380 and any(np.linalg.norm(m.base_force_W.numpy()) > 1e-3 for m in contacts)
+    for m in contacts:
+        assert m.base_force_W.numpy().tobytes() == wrench[m.step].force_W.numpy().tobytes(), m.step
+        assert m.base_torque_W.numpy().tobytes() == wrench[m.step].torque_W.numpy().tobytes(), m.step
+    # mode 4 renders the reaction of that base force, step by step, once the blend is over
+    base = {m.step: m.base_force_W.numpy() for m in contacts}
+    mode4 = [h for h in run.messages("forces", "haptic_force") if h.mode == 4 and not h.blending]
+    assert len(mode4) > 100
+    for h in mode4:
+        np.testing.assert_array_equal(h.force_W.numpy(), -base[h.step])
+
+
 def test_lockstep_runs_are_bit_identical(wall_pair: tuple[StackRun, StackRun]) -> None:
     a, b = (r.messages("physics", "contacts") for r in wall_pair)
     n = min(len(a), len(b))   # the launcher stops each run at some step >= --steps
