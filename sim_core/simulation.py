@@ -113,7 +113,11 @@ class StepStats:
 
 @dataclass(frozen=True)
 class _SolverSettings:
-    max_iter: int = 10
+    # Newton iterations per (sub-)step. 10 left 7 of the 3000 insertion steps at the cap where the
+    # tip jams and snaps at a bend; each such step was redone in up to 32 sub-steps, themselves
+    # stopping at the cap. 20 (interleaved 3000-step insertions): 1 capped step, 25 instead of 30
+    # sub-stepped, 2.92 instead of 2.98 iterations per step, p99 2.9-4.2 instead of 6.5-9.6 ms
+    max_iter: int = 20
     # a step has converged when Newton's next increment is below these (m, rad); convergence is
     # quadratic by then. Against a 1e-10 m solve of the same steps of the insertion bench (20 steps):
     # 5e-7 m leaves <= 16 nm in the node positions, <= 13 mN in a contact force (of up to 4.9 N) and
@@ -196,7 +200,7 @@ class Simulation:
                  gravity: Any = (0.0, 0.0, -9.81), friction: float = 0.1, rayleigh_mass: float = 0.1,
                  rayleigh_stiffness: float = 0.1, alarm_distance: float = 1.5e-3,
                  contact_distance: float = 1.0e-3, contact_subdivisions: int = 4,
-                 max_newton_iterations: int = 10, barrier_distance: float = 2.0e-5,
+                 max_newton_iterations: int = 20, barrier_distance: float = 2.0e-5,
                  stick_velocity: float = 1.0e-3, introducer: bool | None = None) -> None:
         self.params = params if params is not None else CatheterParams()
         if not dt > 0.0:
