@@ -19,7 +19,9 @@ Clocks:
     Velocity limits use the scene's physics dt.
     ``realtime``: increments are composed into the target as they arrive; the service ticks at
     ``--rate`` Hz, each tick solving once and publishing one JointState and one GripperPose
-    (``step`` = that of the latest OperatorCommand). Velocity
+    (``step`` = that of the latest OperatorCommand). With FMU feedback the tick publishes the
+    GripperPose only when a new ``fmu/joint_state`` arrived since the last one, carrying that
+    JointState's ``trace_ns`` (the command the drive's state answers). Velocity
     limits use 1/rate.
 At start (both clocks) the home JointState and GripperPose are published with ``step=0``;
 until the first OperatorCommand, both are published again (step 0) whenever a service's
@@ -74,6 +76,8 @@ class KinematicsService(Service):
         self._lock = threading.Lock()
         self._step = 0                 # step of the latest OperatorCommand
         self._trace_ns = 0             # its trace stamp (end-to-end latency)
+        self._actual_new = False       # realtime + fmu: a JointState arrived since the last pose
+        self._actual_trace_ns = 0      # the trace stamp that JointState carried
         self._sim_time = 0.0
         self._clips: dict[int, Clip] = {}   # lockstep + fmu: clip of each commanded step
         self._ik_us: deque[float] = deque(maxlen=1000)
@@ -154,6 +158,7 @@ class KinematicsService(Service):
             except JointNameError as exc:
                 self._warn("names", str(exc))
                 return
+            self._actual_new, self._actual_trace_ns = True, msg.trace_ns
             if self.clock == "lockstep":
                 clip = self._clips.pop(msg.step, self.core.last)
                 for old in [s for s in self._clips if s < msg.step]:
@@ -202,8 +207,14 @@ class KinematicsService(Service):
         self.poll_inputs()
         with self._lock:
             self._solve_and_publish(self._step, self._sim_time)
-            if self.feedback == "fmu":
-                self.pub_pose.put(self._traced(self.core.gripper_pose(self.core.q_actual, self._step, self._sim_time)))
+            if self.feedback == "fmu" and self._actual_new:
+                # the pose of the drive's new state, once, with the trace of the command that state
+                # answered (not the newest command's: the drive has not moved for that one yet)
+                self._actual_new = False
+                pose = self.core.gripper_pose(self.core.q_actual, self._step, self._sim_time)
+                if self._actual_trace_ns:
+                    pose = msgspec.structs.replace(pose, trace_ns=self._actual_trace_ns)
+                self.pub_pose.put(pose)
 
     def loop(self) -> None:
         if self.clock == "lockstep":

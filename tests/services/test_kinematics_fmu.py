@@ -8,6 +8,7 @@ import subprocess
 import sys
 import uuid
 
+import msgspec
 import numpy as np
 import pytest
 from test_kinematics_service import (
@@ -74,3 +75,44 @@ def test_gripper_pose_follows_the_drive_fmu() -> None:
         bus.close()
     assert code_k == 0, err_k[-2000:]
     assert code_f == 0, err_f[-2000:]
+
+
+def test_realtime_pose_carries_the_trace_of_the_drive_state_it_comes_from() -> None:
+    """Realtime, commands at ~1 kHz: each GripperPose is FK of a new fmu/joint_state and carries that
+    JointState's trace stamp, not the newest command's (the drive has not answered that one yet)."""
+    bus = Bus(f"kfmur{uuid.uuid4().hex[:8]}")
+    poses, actual = bus.sub("kinematics", "gripper_pose", GripperPose), bus.sub("fmu", "joint_state", JointState)
+    status = bus.status()
+    cmd_pub = bus.pub("gateway", "operator_command", OperatorCommand)
+    kin = start_service(bus, "--clock", "realtime", "--robot", "drive", "--joint-feedback", "fmu")
+    cmd = [sys.executable, "-m", "services.fmu", str(FMU), "--map", str(MAP), "--connect", bus.endpoint,
+           "--sim-id", bus.sim_id, "--clock", "realtime", "--log-level", "warning"]
+    fmu = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        wait_running(bus, status, kin)
+        assert actual.wait(timeout=START_TIMEOUT_S) is not None, "FMU never published"
+        got: list[GripperPose] = []
+        step = 0
+        while len(got) < 200:
+            assert step < 40000, f"only {len(got)} traced poses after {step} commands"
+            for _ in range(4):  # bursts: commands come faster than the drive answers them
+                step += 1
+                cmd_pub.put(msgspec.structs.replace(command(step, [1e-5, 0.0, 0.0]), trace_ns=1_000_000 + step))
+            msg = poses.wait(timeout=0.001)
+            if msg is not None and msg.trace_ns:
+                got.append(msg)
+        published: dict[int, int] = {}  # trace -> when the drive first published a state carrying it
+        for m in actual.drain():
+            published[m.trace_ns] = min(published.get(m.trace_ns, m.stamp_ns), m.stamp_ns)
+        got += [m for m in poses.drain() if m.trace_ns]
+    finally:
+        code_k, err_k = stop_service(kin)
+        code_f, err_f = stop_service(fmu)
+        bus.close()
+    assert code_k == 0, err_k[-2000:]
+    assert code_f == 0, err_f[-2000:]
+    # every traced pose answers a drive state published before it (same host: CLOCK_MONOTONIC
+    # stamps); a delivery this test missed may leave a few out
+    answered = sum(published.get(m.trace_ns, m.stamp_ns) < m.stamp_ns for m in got)
+    assert answered >= 0.95 * len(got), (answered, len(got))
