@@ -22,7 +22,7 @@ from numba import njit
 from sim_core.contact import _tangent_basis
 
 __all__ = ["capsule_rows", "behind_inlet", "skin_update", "skin_store", "select_rows", "neighbour_probes",
-           "neighbour_planes", "plane_gaps", "append_planes", "predictor_closes_gap", "accumulate_slots",
+           "unique_probe_rows", "expand_probe_rows", "neighbour_planes", "plane_gaps", "append_planes", "predictor_closes_gap", "accumulate_slots",
            "active_contacts", "step_motion"]
 
 
@@ -231,6 +231,67 @@ def neighbour_probes(p, elem, s, normal, gap, max_gap, probe, p_in, d, behind_li
             probes[2 * nn + j, c] = xc + probe * u2[j, c]
             probes[3 * nn + j, c] = xc - probe * u2[j, c]
     return near, probes
+
+
+@njit(cache=True, error_model="numpy")
+def unique_probe_rows(probes, nn):
+    """The probe rows (of `neighbour_probes`' layout: nn rows of 4 points, direction-major) that do
+    not repeat an earlier row's four points exactly (a sub-capsule's witness at its start is its
+    boundary row's point: ~a third of the rows on the insertion bench). Returns (pos (nn,): the
+    unique row each row answers from, the unique rows' probes (4 nu, 3) in the same layout).
+    A point query being a function of its point, answering a repeat from its first is exact."""
+    order = np.argsort(probes[:nn, 0], kind="mergesort")  # stable: equal rows keep index order
+    first = np.arange(nn)
+    a = 0
+    while a < nn:
+        b = a + 1
+        while b < nn and probes[order[b], 0] == probes[order[a], 0]:
+            b += 1
+        for i in range(a + 1, b):  # within a run of equal first coordinates (short)
+            ri = order[i]
+            for j in range(a, i):
+                rj = order[j]
+                if first[rj] != rj:
+                    continue
+                same = True
+                for d in range(4):
+                    for c in range(3):
+                        if probes[d * nn + ri, c] != probes[d * nn + rj, c]:
+                            same = False
+                if same:
+                    first[ri] = rj
+                    break
+        a = b
+    pos = np.empty(nn, np.int64)
+    nu = 0
+    for j in range(nn):
+        if first[j] == j:
+            pos[j] = nu
+            nu += 1
+        else:
+            pos[j] = pos[first[j]]  # first[j] < j: already numbered
+    out = np.empty((4 * nu, 3))
+    for j in range(nn):
+        if first[j] == j:
+            for d in range(4):
+                for c in range(3):
+                    out[d * nu + pos[j], c] = probes[d * nn + j, c]
+    return pos, out
+
+
+@njit(cache=True, error_model="numpy")
+def expand_probe_rows(pos, q_normal, q_closest):
+    """The answers of `unique_probe_rows`' probes laid out again for every row (4 nn, 3 each)."""
+    nn = pos.shape[0]
+    nu = q_normal.shape[0] // 4
+    qn = np.empty((4 * nn, 3))
+    qc = np.empty((4 * nn, 3))
+    for d in range(4):
+        for j in range(nn):
+            for c in range(3):
+                qn[d * nn + j, c] = q_normal[d * nu + pos[j], c]
+                qc[d * nn + j, c] = q_closest[d * nu + pos[j], c]
+    return qn, qc
 
 
 @njit(cache=True, error_model="numpy")

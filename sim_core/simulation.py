@@ -738,9 +738,11 @@ class Simulation:
                                            self._introducer is not None)
         if near.size == 0:
             return _NO_PLANES
-        q = self.vessel.query_points(probes)
-        return DK.neighbour_planes(p, elem, s_par, normal, sub, near, np.ascontiguousarray(q.normal, dtype=float),
-                                   np.ascontiguousarray(q.closest, dtype=float), NEIGHBOUR_COS,
+        pos, unique = DK.unique_probe_rows(probes, near.size)  # each distinct point queried once
+        q = self.vessel.query_points(unique)
+        q_normal, q_closest = DK.expand_probe_rows(pos, np.ascontiguousarray(q.normal, dtype=float),
+                                                   np.ascontiguousarray(q.closest, dtype=float))
+        return DK.neighbour_planes(p, elem, s_par, normal, sub, near, q_normal, q_closest, NEIGHBOUR_COS,
                                    NEIGHBOUR_GAP + NEIGHBOUR_PROBE, self.model.radius)
 
     # ------------------------------------------------------------------ outputs
