@@ -236,8 +236,8 @@ def neighbour_probes(p, elem, s, normal, gap, max_gap, probe, p_in, d, behind_li
 @njit(cache=True, error_model="numpy")
 def unique_probe_rows(probes, nn):
     """The probe rows (of `neighbour_probes`' layout: nn rows of 4 points, direction-major) that do
-    not repeat an earlier row's four points exactly (a sub-capsule's witness at its start is its
-    boundary row's point: ~a third of the rows on the insertion bench). Returns (pos (nn,): the
+    not repeat an earlier row's four points exactly (a sub-capsule's witness at either end is a
+    boundary row's point or the tip: ~a third of the rows on the insertion bench). Returns (pos (nn,): the
     unique row each row answers from, the unique rows' probes (4 nu, 3) in the same layout).
     A point query being a function of its point, answering a repeat from its first is exact."""
     order = np.argsort(probes[:nn, 0], kind="mergesort")  # stable: equal rows keep index order
