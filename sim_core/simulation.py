@@ -113,10 +113,10 @@ class StepStats:
 
 @dataclass(frozen=True)
 class _SolverSettings:
-    # Newton iterations per (sub-)step. 10 left 7 of the 3000 insertion steps at the cap where the
-    # tip jams and snaps at a bend; each such step was redone in up to 32 sub-steps, themselves
-    # stopping at the cap. 20 (interleaved 3000-step insertions): 1 capped step, 25 instead of 30
-    # sub-stepped, 2.92 instead of 2.98 iterations per step, p99 2.9-4.2 instead of 6.5-9.6 ms
+    # Newton iterations per (sub-)step. With 10, where the tip jams and snaps at a bend, 30 of the
+    # 3000 insertion steps were redone in up to 32 sub-steps whose solves mostly stopped at the cap
+    # too, and 7 steps ended on a capped solve. 20 (interleaved 3000-step insertions): 25 sub-stepped,
+    # 1 ended capped, 2.92 instead of 2.98 iterations per step, p99 2.9-4.2 instead of 6.5-9.6 ms
     max_iter: int = 20
     # a step has converged when Newton's next increment is below these (m, rad); convergence is
     # quadratic by then. Against a 1e-10 m solve of the same steps of the insertion bench (20 steps):
