@@ -167,8 +167,7 @@ class ForcesService(Service):
             self._stale += len(self._inbox) - 1
             self._inbox.clear()
             self._on_contacts(newest)
-            if self._wrench_wanted != (self._wrench_sub is not None):
-                self._sync_wrench_subscription()
+            self._sync_wrench_subscription()
 
     def _on_state(self, msg: CatheterState) -> None:
         with self._lock:

@@ -183,9 +183,11 @@ class KinematicsService(Service):
         if self.feedback == "none":
             self.pub_pose.put(self._traced(self.core.gripper_pose(self.core.q, step, sim_time)))
 
-    def _traced(self, msg: M) -> M:
-        """``msg`` carrying the trace stamp of the command it answers (end-to-end latency)."""
-        return msgspec.structs.replace(msg, trace_ns=self._trace_ns) if self._trace_ns else msg
+    def _traced(self, msg: M, trace_ns: int | None = None) -> M:
+        """``msg`` carrying the trace stamp of the command it answers (end-to-end latency): that of
+        the latest OperatorCommand unless ``trace_ns`` is given; unchanged when the stamp is 0."""
+        trace = self._trace_ns if trace_ns is None else trace_ns
+        return msgspec.structs.replace(msg, trace_ns=trace) if trace else msg
 
     def _warn(self, kind: str, text: str) -> None:
         """Log a warning at most once per second per kind (bad inputs can arrive at 1 kHz)."""
@@ -211,10 +213,8 @@ class KinematicsService(Service):
                 # the pose of the drive's new state, once, with the trace of the command that state
                 # answered (not the newest command's: the drive has not moved for that one yet)
                 self._actual_new = False
-                pose = self.core.gripper_pose(self.core.q_actual, self._step, self._sim_time)
-                if self._actual_trace_ns:
-                    pose = msgspec.structs.replace(pose, trace_ns=self._actual_trace_ns)
-                self.pub_pose.put(pose)
+                self.pub_pose.put(self._traced(self.core.gripper_pose(self.core.q_actual, self._step, self._sim_time),
+                                               self._actual_trace_ns))
 
     def loop(self) -> None:
         if self.clock == "lockstep":

@@ -7,6 +7,8 @@ import os
 import subprocess
 import sys
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import msgspec
 import numpy as np
@@ -32,12 +34,29 @@ FMU = REPO / "build" / "fmus" / "catheter_drive.fmu"
 MAP = REPO / "services" / "fmus" / "catheter_drive.map.toml"
 
 
-def start_fmu(bus: Bus) -> subprocess.Popen:
+def start_fmu(bus: Bus, clock: str) -> subprocess.Popen:
     assert FMU.is_file(), f"{FMU} missing: run `make build` (or `python -m services.build`)"
     cmd = [sys.executable, "-m", "services.fmu", str(FMU), "--map", str(MAP), "--connect", bus.endpoint,
-           "--sim-id", bus.sim_id, "--clock", "lockstep", "--log-level", "warning"]
+           "--sim-id", bus.sim_id, "--clock", clock, "--log-level", "warning"]
     return subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+
+@contextmanager
+def kinematics_with_fmu(bus: Bus, clock: str) -> Iterator[subprocess.Popen]:
+    """kinematics ``--robot drive --joint-feedback fmu`` and the drive FMU, both on ``clock``; yields
+    the kinematics process. Both are stopped and the bus closed at the end; after a clean body both
+    must have exited 0."""
+    kin = start_service(bus, "--clock", clock, "--robot", "drive", "--joint-feedback", "fmu")
+    fmu = start_fmu(bus, clock)
+    try:
+        yield kin
+    finally:
+        code_k, err_k = stop_service(kin)
+        code_f, err_f = stop_service(fmu)
+        bus.close()
+    assert code_k == 0, err_k[-2000:]
+    assert code_f == 0, err_f[-2000:]
 
 
 def test_gripper_pose_follows_the_drive_fmu() -> None:
@@ -46,9 +65,7 @@ def test_gripper_pose_follows_the_drive_fmu() -> None:
     poses, actual = bus.sub("kinematics", "gripper_pose", GripperPose), bus.sub("fmu", "joint_state", JointState)
     cmds, status = bus.sub("kinematics", "joint_command", JointState), bus.status()
     cmd_pub = bus.pub("gateway", "operator_command", OperatorCommand)
-    kin = start_service(bus, "--clock", "lockstep", "--robot", "drive", "--joint-feedback", "fmu")
-    fmu = start_fmu(bus)
-    try:
+    with kinematics_with_fmu(bus, "lockstep") as kin:
         wait_running(bus, status, kin)
         # the FMU is up once it answers kinematics' home command (republished when it comes alive)
         assert actual.wait(lambda m: m.step == 0, timeout=START_TIMEOUT_S) is not None, "FMU never answered"
@@ -69,12 +86,6 @@ def test_gripper_pose_follows_the_drive_fmu() -> None:
         assert x_cmd == pytest.approx(60 * 1e-4, abs=1e-9)
         assert 0.0 < x_act < x_cmd   # the drive follows, with a lag
         assert poses.drain() == []   # exactly one pose per step
-    finally:
-        code_k, err_k = stop_service(kin)
-        code_f, err_f = stop_service(fmu)
-        bus.close()
-    assert code_k == 0, err_k[-2000:]
-    assert code_f == 0, err_f[-2000:]
 
 
 def test_realtime_pose_carries_the_trace_of_the_drive_state_it_comes_from() -> None:
@@ -84,12 +95,7 @@ def test_realtime_pose_carries_the_trace_of_the_drive_state_it_comes_from() -> N
     poses, actual = bus.sub("kinematics", "gripper_pose", GripperPose), bus.sub("fmu", "joint_state", JointState)
     status = bus.status()
     cmd_pub = bus.pub("gateway", "operator_command", OperatorCommand)
-    kin = start_service(bus, "--clock", "realtime", "--robot", "drive", "--joint-feedback", "fmu")
-    cmd = [sys.executable, "-m", "services.fmu", str(FMU), "--map", str(MAP), "--connect", bus.endpoint,
-           "--sim-id", bus.sim_id, "--clock", "realtime", "--log-level", "warning"]
-    fmu = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                           env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    try:
+    with kinematics_with_fmu(bus, "realtime") as kin:
         wait_running(bus, status, kin)
         assert actual.wait(timeout=START_TIMEOUT_S) is not None, "FMU never published"
         got: list[GripperPose] = []
@@ -106,12 +112,6 @@ def test_realtime_pose_carries_the_trace_of_the_drive_state_it_comes_from() -> N
         for m in actual.drain():
             published[m.trace_ns] = min(published.get(m.trace_ns, m.stamp_ns), m.stamp_ns)
         got += [m for m in poses.drain() if m.trace_ns]
-    finally:
-        code_k, err_k = stop_service(kin)
-        code_f, err_f = stop_service(fmu)
-        bus.close()
-    assert code_k == 0, err_k[-2000:]
-    assert code_f == 0, err_f[-2000:]
     # every traced pose answers a drive state published before it (same host: CLOCK_MONOTONIC
     # stamps); a delivery this test missed may leave a few out
     answered = sum(published.get(m.trace_ns, m.stamp_ns) < m.stamp_ns for m in got)
