@@ -17,6 +17,7 @@ import numpy as np
 
 from sim_core import _kernels as K
 from sim_core import _kernels_detect as DK
+from sim_core import _kernels_step as SK
 from sim_core.beam import BeamModel, BeamState, rest_configuration
 from sim_core.contact import ContactSet
 from sim_core.vessel import vessel_from_scene
@@ -227,9 +228,11 @@ class Simulation:
         self.state = BeamState.zeros(n)
         self._saved = BeamState.zeros(n)
         self._guess = BeamState.zeros(n)
+        self._start = BeamState.zeros(n)  # a step's initial state, for its retries (_advance_checked)
         self._ws = Workspace(n)
         self._f_user = np.zeros((n, 6))
         self._f_ext = np.zeros((n, 6))
+        self._dp0 = np.zeros(3)
         self._skin: dict[str, np.ndarray] | None = None  # detection cache (see _query_rows)
         self._pinned: tuple[np.ndarray, ...] | None = None  # planes of a retried step
         self.detection_skin = True  # False: query every row every step (same results, slower)
@@ -291,7 +294,8 @@ class Simulation:
         self._lag_normal = np.zeros(2 * (self.model.n - 1) * self.subdivisions + 1)
         self._skin = None
         self._base_wrench = (np.zeros(3), np.zeros(3))
-        self._contacts = self._empty_contacts()
+        self._no_contacts = self._empty_contacts()
+        self._contacts = self._no_contacts
         self._internal = np.zeros((self.model.n - 1, 6))
         self.stats = StepStats()
         self._detect()
@@ -374,7 +378,8 @@ class Simulation:
         """`_advance`, then detection at the result; a row found deeper than PENETRATION_RETRY_M in
         the wall (a facet none of the step's planes covered) pins its wall plane and the step is
         solved again from its start with it, up to MAX_PLANE_RETRIES times."""
-        start, lag0, cset0 = self.state.copy(), self._lag_normal.copy(), self._cset
+        start, lag0, cset0 = self._start, self._lag_normal.copy(), self._cset
+        start.copy_from(self.state)
         try:
             for attempt in range(MAX_PLANE_RETRIES + 1):
                 self._advance()
@@ -465,19 +470,9 @@ class Simulation:
         """Initial Newton iterate: node 0 at the gripper target; in dynamics the others advanced by
         their last velocity, unless that would close a constraint's gap by half (then at rest:
         a scaled-down velocity step was tried and converged no faster, with larger force peaks)."""
-        g, s = self._guess, self.state
-        g.copy_from(s)
-        g.p[0] = self._p_target
-        g.R[0] = self._R_target
-        if static:
-            return
-        dt, c = self.dt, self._cset
-        if c.size and DK.predictor_closes_gap(c.elem, c.s, c.normal, c.gap0, c.off, s.v, dt, g.p[0] - s.p[0]):
-            return  # the predictor would close a gap: start at rest
-        dq6 = self._ws.tmp.reshape(-1, 6)
-        dq6[:, 0:3] = dt * s.v
-        dq6[:, 3:6] = dt * s.w
-        K.update_configuration(g.p, g.R, self._ws.tmp, 1)
+        g, s, c = self._guess, self.state, self._cset
+        SK.prepare_guess(g.p, g.R, g.v, g.w, s.p, s.R, s.v, s.w, self._p_target, self._R_target, static,
+                         self.dt, c.elem, c.s, c.normal, c.gap0, c.off, self._dp0, self._ws.tmp)
 
     def _solve(self, static: bool, load: float, hmode: int | None = None,
                settings: _SolverSettings | None = None) -> bool:
@@ -486,7 +481,7 @@ class Simulation:
         m, s, ws, c = self.model, self.state, self._ws, self._cset
         self._saved.copy_from(s)
         self._prepare_guess(static)
-        self._f_ext[:, 0:3] = load * (m.mass[:, None] * self.gravity[None, :] + self._f_user[:, 0:3])
+        SK.fill_loads(self._f_ext, load, m.mass, self.gravity, self._f_user)
         g = self._guess
         eps = self.stick_velocity * self.dt if not static else self.stick_velocity * 1e-3
         ok = solve_newton(g.p, g.R, s.p, s.R, s.v, s.w, m.mass, m.inertia, self._f_ext, m.l0, m.Cg, m.Ck,
@@ -499,19 +494,16 @@ class Simulation:
                           st.max_backtracks,
                           ws.grad, ws.band, ws.kn, ws.chol, ws.dq, ws.tmp,
                           ws.nm, ws.mm, ws.dxw, ws.dthb, ws.dthw, ws.resid, ws.info)
-        if not ok or not g.is_finite():
+        if not ok or not SK.state_finite(g.p, g.R, g.v, g.w):
             return self._diverged("the Newton system is singular or not finite", static)
         if static:
             g.v[:] = 0.0
             g.w[:] = 0.0
         else:
-            g.v[:] = ws.dxw / self.dt
-            g.w[:] = ws.dthb / self.dt
-            vmax = float(np.abs(g.v).max())
+            vmax = SK.set_velocities(g.v, g.w, ws.dxw, ws.dthb, self.dt)
             if vmax > st.max_speed:
                 return self._diverged(f"node speed {vmax:.3g} m/s exceeds {st.max_speed} m/s", static)
-        K.orthonormalize(g.R)
-        s.copy_from(g)
+        SK.commit_state(g.p, g.R, g.v, g.w, s.p, s.R, s.v, s.w)
         self._commit_outputs()
         return bool(ws.info[1])
 
@@ -695,6 +687,8 @@ class Simulation:
         (self._min_clearance, elem, s_par, point, normal, t1, t2, gap, sub,
          lag) = DK.select_rows(p, clear, t, point, normal, row_e, row_sa, row_slot, elems.size * m, m,
                                self._constraint_distance(), self._lag_normal)
+        if elem.size == 0 and self._pinned is None:
+            return  # nothing near the wall (no row, hence no facet neighbour): no constraints
         # lag: the previous step's normal force of the sub-capsule (all planes); friction rides on
         # the row's own plane only: mu x that total force
         fric = lag.copy()
@@ -754,7 +748,7 @@ class Simulation:
     def _make_contacts(self) -> Contacts:
         c = self._cset
         if c.size == 0:
-            return self._empty_contacts()
+            return self._no_contacts  # never mutated: contacts() hands out copies
         return Contacts(*DK.active_contacts(c.elem, c.s, c.point, c.normal, c.t1, c.t2, c.force))
 
     def node_positions(self) -> np.ndarray:

@@ -1,0 +1,89 @@
+"""Compiled glue of `Simulation`'s step: the small per-step array operations around the Newton
+solve and the detection, fused so that a step does not pay a NumPy call (a few microseconds
+each) for every one of them. Each kernel does, in the same order, the same floating-point
+operations as the NumPy code it replaces, so results are bit-for-bit those of that code.
+
+Kept apart from the large kernel modules so that editing it does not invalidate their cache.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from sim_core import _kernels as K
+from sim_core import _kernels_detect as DK
+
+__all__ = ["state_finite", "fill_loads", "prepare_guess", "set_velocities", "commit_state"]
+
+
+@njit(cache=True, error_model="numpy")
+def state_finite(p, R, v, w):
+    """True if no entry of the state arrays is NaN or infinite."""
+    for i in range(p.shape[0]):
+        for a in range(3):
+            if not (math.isfinite(p[i, a]) and math.isfinite(v[i, a]) and math.isfinite(w[i, a])):
+                return False
+            for b in range(3):
+                if not math.isfinite(R[i, a, b]):
+                    return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def fill_loads(f_ext, load, mass, gravity, f_user):
+    """f_ext[:, 0:3] = load * (mass g + user dead loads): the step's world forces (N)."""
+    for i in range(f_ext.shape[0]):
+        for a in range(3):
+            f_ext[i, a] = load * (mass[i] * gravity[a] + f_user[i, a])
+
+
+@njit(cache=True, error_model="numpy")
+def prepare_guess(g_p, g_R, g_v, g_w, s_p, s_R, s_v, s_w, p_target, R_target, static, dt,
+                  c_elem, c_s, c_normal, c_gap0, c_off, dp0, work):
+    """Initial Newton iterate (see `Simulation._prepare_guess`): the state, node 0 at the gripper
+    target and, in dynamics, the other nodes advanced by their last velocity unless that would
+    close a constraint's gap by half. dp0 (3,) is scratch; work (6n,) is overwritten."""
+    g_p[:, :] = s_p
+    g_R[:, :, :] = s_R
+    g_v[:, :] = s_v
+    g_w[:, :] = s_w
+    for a in range(3):
+        g_p[0, a] = p_target[a]
+        for b in range(3):
+            g_R[0, a, b] = R_target[a, b]
+    if static:
+        return
+    if c_elem.shape[0]:
+        for a in range(3):
+            dp0[a] = g_p[0, a] - s_p[0, a]
+        if DK.predictor_closes_gap(c_elem, c_s, c_normal, c_gap0, c_off, s_v, dt, dp0):
+            return
+    for i in range(s_v.shape[0]):
+        for a in range(3):
+            work[6 * i + a] = dt * s_v[i, a]
+            work[6 * i + 3 + a] = dt * s_w[i, a]
+    K.update_configuration(g_p, g_R, work, 1)
+
+
+@njit(cache=True, error_model="numpy")
+def set_velocities(v, w, dxw, dthb, dt):
+    """v = dxw / dt, w = dthb / dt (the backward-Euler velocities of the step); returns max |v|."""
+    vmax = 0.0
+    for i in range(v.shape[0]):
+        for a in range(3):
+            v[i, a] = dxw[i, a] / dt
+            w[i, a] = dthb[i, a] / dt
+            vmax = max(vmax, abs(v[i, a]))
+    return vmax
+
+
+@njit(cache=True, error_model="numpy")
+def commit_state(g_p, g_R, g_v, g_w, s_p, s_R, s_v, s_w):
+    """Re-orthonormalise the result's frames and copy it into the state."""
+    K.orthonormalize(g_R)
+    s_p[:, :] = g_p
+    s_R[:, :, :] = g_R
+    s_v[:, :] = g_v
+    s_w[:, :] = g_w
