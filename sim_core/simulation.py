@@ -136,7 +136,9 @@ class _SolverSettings:
 
 
 def _as_vec(x: Any, n: int, what: str) -> np.ndarray:
-    a = np.asarray(x, dtype=float).reshape(-1)
+    # a copy: the caller's array (often a read-only view of a message) is neither aliased nor
+    # handed to the compiled kernels as a read-only type they would be compiled again for
+    a = np.array(x, dtype=float).reshape(-1)
     if a.shape != (n,) or not np.isfinite(a).all():
         raise GripperPoseError(f"{what} must be {n} finite numbers, got {x!r}")
     return a

@@ -52,6 +52,21 @@ def test_auto_insertion_and_increments_move_the_base():
     assert sim.step_index == 0 and sim.node_positions()[0] == pytest.approx([0.0, 0.0, 0.0])
 
 
+
+def test_set_gripper_pose_copies_its_arrays_and_takes_read_only_views():
+    """The stack hands the pose over as read-only views of a message buffer; the target must be
+    the values at the call (not an alias of the caller's array) and step like any other pose."""
+    sim = Simulation(DEFAULT, gravity=(0.0, 0.0, 0.0))
+    position = np.array([1e-4, 0.0, 0.0])
+    sim.set_gripper_pose(position, (0.0, 0.0, 0.0, 1.0))
+    position[0] = 1.0  # the caller reuses its array
+    assert sim.gripper_pose()[0] == pytest.approx([1e-4, 0.0, 0.0])
+    view = np.frombuffer(np.array([2e-4, 0.0, 0.0]).tobytes())  # read-only, as Array.numpy() gives
+    assert not view.flags.writeable
+    sim.set_gripper_pose(view, np.frombuffer(np.array([0.0, 0.0, 0.0, 1.0]).tobytes()))
+    sim.step(1)
+    assert sim.node_positions()[0] == pytest.approx([2e-4, 0.0, 0.0], abs=1e-15)
+
 def test_twisting_the_gripper_turns_a_free_rod_rigidly():
     sim = Simulation(DEFAULT, gravity=(0.0, 0.0, 0.0))
     th = 0.1
