@@ -29,6 +29,13 @@ __all__ = ["Simulation", "SimulationDiverged", "StaticSolveFailed", "Contacts", 
 
 #: N: the last normal force the adaptive barrier stiffness may follow (see `_detect`).
 KAPPA_FORCE_CAP_N = 2.0
+#: m: default barrier distance (the contact skin: a wall force acts on a gap below it). 0.1 mm,
+#: NEIGHBOUR_GAP, so every contact carrying force has its facet-neighbour planes; against 20 um,
+#: interleaved on the 150 mm insertion: Newton iterations per step 2.92 -> 2.32, step time -15 %
+#: (-17 % on the contact steps), fewer sub-stepped steps (25 -> 21), lower force peaks. Wider
+#: than NEIGHBOUR_GAP it fails: 0.2 mm left force-carrying contacts without their facet planes
+#: (485 sub-stepped steps). See docs/physics.md.
+BARRIER_DISTANCE_M = 1.0e-4
 # extra wall planes (facet neighbours) for contacts closer than NEIGHBOUR_GAP, found by probing
 # NEIGHBOUR_PROBE m along the wall; planes whose normals agree within NEIGHBOUR_COS are one plane
 NEIGHBOUR_GAP = 1.0e-4
@@ -188,7 +195,8 @@ class Simulation:
         alarm_distance, contact_distance: m; sub-capsules closer than the alarm distance are tracked,
             those closer than the contact distance are constraints (non-penetration: clearance >= 0).
         contact_subdivisions: sub-capsules per element tested against the wall.
-        barrier_distance: m, gap below which the non-penetration barrier acts (the contact "skin").
+        barrier_distance: m, gap below which the non-penetration barrier acts (the contact "skin":
+            a catheter held, or started, closer than this to a wall is pushed off it).
         stick_velocity: m/s, slip speed below which Coulomb friction is smoothed (static friction).
         introducer: guide the catheter behind the inlet in a straight sheath of the inlet's radius
             (None = for mesh vessels, not for analytic tubes); without it, only elements past the
@@ -203,7 +211,7 @@ class Simulation:
                  gravity: Any = (0.0, 0.0, -9.81), friction: float = 0.1, rayleigh_mass: float = 0.1,
                  rayleigh_stiffness: float = 0.1, alarm_distance: float = 1.5e-3,
                  contact_distance: float = 1.0e-3, contact_subdivisions: int = 4,
-                 max_newton_iterations: int = 20, barrier_distance: float = 2.0e-5,
+                 max_newton_iterations: int = 20, barrier_distance: float = BARRIER_DISTANCE_M,
                  stick_velocity: float = 1.0e-3, introducer: bool | None = None) -> None:
         self.params = params if params is not None else CatheterParams()
         if not dt > 0.0:

@@ -54,12 +54,12 @@ def test_facet_planes_from_the_unique_probes_equal_those_from_every_probe() -> N
 
     sim = Simulation(CatheterParams(), vessel=Vessel.builtin("curved"))
     sim.set_auto_insertion(0.05)
-    sim.step(1200)  # 60 mm: in the first bend, ~300 constraints
+    sim.step(1200)  # 60 mm: in the first bend, ~250 constraints
     c = sim._cset
     near, probes = DK.neighbour_probes(sim.state.p, c.elem, c.s, c.normal, c.gap0, S.NEIGHBOUR_GAP,
                                        S.NEIGHBOUR_PROBE, sim._inlet_p, sim._inlet_d, 2.0 * sim.model.radius, True)
     pos, unique = DK.unique_probe_rows(probes, near.size)
-    assert near.size > 50 and unique.shape[0] < probes.shape[0]  # there are repeats to save
+    assert near.size > 20 and unique.shape[0] < probes.shape[0]  # there are repeats to save
     q = sim.vessel.query_points(probes)                          # every probe, as before
     want = DK.neighbour_planes(sim.state.p, c.elem, c.s, c.normal, c.sub, near, np.ascontiguousarray(q.normal),
                                np.ascontiguousarray(q.closest), S.NEIGHBOUR_COS, S.NEIGHBOUR_GAP + S.NEIGHBOUR_PROBE,

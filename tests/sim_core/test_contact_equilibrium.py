@@ -6,14 +6,17 @@ import pytest
 
 from sim_core import CatheterParams, Simulation
 from sim_core.analytic_vessels import straight_tube
+from sim_core.simulation import BARRIER_DISTANCE_M
 
 PARAMS = CatheterParams()
 
 
 def resting_catheter(friction: float) -> Simulation:
-    """Catheter fully inside a horizontal tube of lumen radius 1.5 mm whose floor is 20 um below it."""
+    """Catheter fully inside a horizontal tube of lumen radius 1.5 mm whose floor is one barrier
+    distance below it: the gripper, which holds node 0 there, is at the edge of the contact skin
+    (closer, the barrier would push the held base up and lever the catheter off the floor)."""
     r_lumen = 1.5e-3
-    tube = straight_tube(r_lumen, 0.4, start=(-0.05, 0.0, r_lumen - PARAMS.outer_radius - 2e-5))
+    tube = straight_tube(r_lumen, 0.4, start=(-0.05, 0.0, r_lumen - PARAMS.outer_radius - BARRIER_DISTANCE_M))
     sim = Simulation(PARAMS, vessel=tube, friction=friction)
     s = np.arange(PARAMS.n_nodes) * PARAMS.element_length
     q = np.tile([0.0, 0.0, 0.0, 1.0], (PARAMS.n_nodes, 1))
