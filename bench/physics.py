@@ -16,6 +16,7 @@ import numpy as np
 
 from sim_core import CatheterParams, Simulation, SimulationDiverged
 from sim_core.analytic_vessels import straight_tube
+from sim_core.simulation import BARRIER_DISTANCE_M
 
 
 def _timed_steps(sim: Simulation, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
@@ -87,13 +88,13 @@ def node_ratio(steps: int, block: int = 50) -> dict:
 
 
 def contact_ratio(steps: int) -> dict:
-    """Catheter resting in a horizontal tube whose floor is 20 um below it: under gravity along its
-    whole length (~200 sub-capsule contacts) vs without gravity, pressed down on its last 10 nodes
+    """Catheter resting in a horizontal tube whose floor is one barrier distance below it (the held
+    base at the edge of the contact skin): under gravity along its whole length (~200 sub-capsule contacts) vs without gravity, pressed down on its last 10 nodes
     only (~20 contacts); same catheter, vessel and settings."""
     p = CatheterParams()
     res = {}
     for label in ("many", "few"):
-        tube = straight_tube(1.5e-3, 0.4, start=(-0.05, 0.0, 0.5e-3 - 2e-5))
+        tube = straight_tube(1.5e-3, 0.4, start=(-0.05, 0.0, 0.5e-3 - BARRIER_DISTANCE_M))
         g = (0.0, 0.0, -9.81) if label == "many" else (0.0, 0.0, 0.0)
         sim = Simulation(p, vessel=tube, gravity=g, contact_subdivisions=2)
         s = np.arange(p.n_nodes) * p.element_length
