@@ -45,7 +45,8 @@ class Publisher(Generic[M]):
         self._seq = itertools.count(1)
         self._lock = threading.Lock()
         self._closed = False
-        self.count = 0
+        self.count = 0  # messages sent
+        self.unmatched = 0  # messages not sent: no subscriber matched the key at the time
 
     def put(self, msg: M) -> M:
         """Encode and publish ``msg``; returns the message as sent (with seq/stamp_ns filled).
@@ -58,9 +59,15 @@ class Publisher(Generic[M]):
         seq = next(self._seq)
         if msg.seq == 0 or msg.stamp_ns == 0:
             msg = _replace(msg, seq=msg.seq or seq, stamp_ns=msg.stamp_ns or _now_ns())
-        data = encode(msg)
+        data = encode(msg)  # validates: a bad message is an error whether or not anyone listens
         with self._lock:
             if self._closed:
+                return msg
+            # nobody subscribed (Zenoh would route the sample nowhere): skip the put, which on a
+            # session with peers still costs tens of microseconds (the physics' BaseWrench and
+            # StepTick in a plain realtime stack: ~5 % of its loop)
+            if not self._pub.matching_status.matching:
+                self.unmatched += 1
                 return msg
             self._send(data)
             self.count += 1

@@ -116,12 +116,14 @@ class PhysicsService(Service):
             return
         p_target, q_target = pose.p_W.numpy(), pose.quat_W.numpy()
         p_now, q_now = self.sim.gripper_pose()
-        dp = p_target - p_now
-        dist, max_dist = float(np.linalg.norm(dp)), GRIPPER_MAX_SPEED * self.dt
-        p_new = p_target if dist <= max_dist else p_now + dp * (max_dist / dist)
-        # angle between the two orientations from the quaternion dot product (cheap: no scipy
-        # on the common path, where the robot turns less than the bound in a step)
-        angle = 2.0 * float(np.arccos(min(1.0, abs(float(np.dot(q_now, q_target))))))
+        # scalar math on the 3- and 4-vectors: NumPy's norm / arccos / dot cost ~20 us a step here
+        dp = (p_target - p_now).tolist()
+        dist, max_dist = math.sqrt(dp[0] * dp[0] + dp[1] * dp[1] + dp[2] * dp[2]), GRIPPER_MAX_SPEED * self.dt
+        p_new = p_target if dist <= max_dist else p_now + (p_target - p_now) * (max_dist / dist)
+        # angle between the two orientations from the quaternion dot product (no scipy on the
+        # common path, where the robot turns less than the bound in a step)
+        cos_half = abs(sum(a * b for a, b in zip(q_now.tolist(), q_target.tolist())))
+        angle = 2.0 * math.acos(min(1.0, cos_half))
         max_angle = GRIPPER_MAX_RATE * self.dt
         q_new = q_target
         if angle > max_angle:
@@ -258,11 +260,13 @@ class PhysicsService(Service):
                 self._rtf = (s1 - s0) / max(w1 - w0, 1e-9)
 
     def _sleep_until(self, t: float) -> None:
+        """Sleep until perf_counter() reaches t, or a little later: no busy wait for the last
+        fraction of a millisecond, which on a machine the stack saturates takes the CPU from the
+        chain's other processes (py-spy: 8 % of this process's samples). A late wake-up is made
+        up for by the loop, which steps at once while sim time lags the wall clock."""
         remaining = t - time.perf_counter()
-        if remaining > 0.0003:
-            self.stop_event.wait(remaining - 0.0002)
-        while time.perf_counter() < t:
-            pass
+        if remaining > 0.0:
+            self.stop_event.wait(remaining)
 
     def _update_rtf_lockstep(self) -> None:
         k = int(self.sim.step_index)

@@ -146,14 +146,15 @@ def _as_vec(x: Any, n: int, what: str) -> np.ndarray:
     # a copy: the caller's array (often a read-only view of a message) is neither aliased nor
     # handed to the compiled kernels as a read-only type they would be compiled again for
     a = np.array(x, dtype=float).reshape(-1)
-    if a.shape != (n,) or not np.isfinite(a).all():
+    # math.isfinite on the few values: np.isfinite(a).all() costs ~4 us per call on a 3-vector
+    if a.shape != (n,) or not all(math.isfinite(v) for v in a.tolist()):
         raise GripperPoseError(f"{what} must be {n} finite numbers, got {x!r}")
     return a
 
 
 def _quat_to_R(q_xyzw: Any) -> np.ndarray:
     q = _as_vec(q_xyzw, 4, "quaternion (x, y, z, w)")
-    if np.linalg.norm(q) < 1e-12:
+    if math.hypot(*q.tolist()) < 1e-12:
         raise GripperPoseError(f"quaternion {q_xyzw!r} has zero norm; expected a unit (x, y, z, w)")
     R = np.empty((3, 3))
     K.quat_to_mat(q, R)

@@ -129,6 +129,29 @@ def test_publisher_fills_seq_and_stamp(session, sim_id):
         pub.put(SimControl(command="pause"))  # type: ignore[arg-type]
 
 
+def test_a_put_nobody_subscribes_to_is_not_sent_and_the_next_one_after_a_subscriber_is(hub, endpoint, sim_id):
+    """Across two sessions (the subscriber in the peer the publisher connects to), as in a stack."""
+    key = keys.topic(sim_id, "t", "tick")
+    peer = open_session(connect=[endpoint])
+    try:
+        pub = Publisher(peer, key, StepTick, qos="realtime")
+        pub.put(StepTick(step=1))
+        assert (pub.count, pub.unmatched) == (0, 1)
+        with pytest.raises(TypeError):  # still encoded (a value msgspec cannot encode) when nobody listens
+            pub.put(StepTick(step=object()))  # type: ignore[arg-type]
+        sub = Subscriber(hub, key, StepTick)
+        deadline = time.monotonic() + 5.0
+        while not pub._pub.matching_status.matching and time.monotonic() < deadline:
+            time.sleep(0.01)  # polling a status with a deadline, not a sleep standing in for it
+        pub.put(StepTick(step=3))
+        got = sub.wait(timeout=2.0)
+        assert got is not None and got.step == 3 and (pub.count, pub.unmatched) == (1, 1)
+        sub.close()
+        pub.close()
+    finally:
+        peer.close()
+
+
 def test_close_while_another_thread_publishes_never_raises(session, sim_id):
     # a service's render thread may still be inside put() when shutdown undeclares the publisher
     errors: list[BaseException] = []
