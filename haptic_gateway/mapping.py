@@ -144,11 +144,11 @@ class OperatorMapper:
         held = bool(buttons & BUTTON_1)
         if held and self.clutch:  # dp_W = s_trans * A_WD (p_D - p_ref); drot_W likewise
             np.subtract(p_D, self.p_D_ref, out=self._dgim)
-            np.take(self._dgim, self._src_t, out=self.dp_W)
+            self._dgim.take(self._src_t, out=self.dp_W)  # the method: np.take's wrapper costs ~3 us
             self.dp_W *= self._k_t
             np.subtract(gimbal, self.gimbal_ref, out=self._dgim)
             wrap_angle(self._dgim)
-            np.take(self._dgim, self._src_r, out=self.drot_W)
+            self._dgim.take(self._src_r, out=self.drot_W)
             self.drot_W *= self._k_r
         else:  # released, or just pressed: the reference resets, no jump
             self.dp_W.fill(0.0)

@@ -42,6 +42,16 @@ class Publisher(Generic[M]):
         self.qos = qos
         self._pub = session.declare_publisher(key, **qos_kwargs(qos, lockstep))
         self._send = self._pub.put
+        # A stream sample nobody subscribes to is not put (Zenoh would route it nowhere, at a
+        # cost). Whether any subscriber matches is kept by Zenoh's matching listener (querying
+        # `matching_status` on every put cost ~4 % of the gateway's samples in the stack). Its
+        # callback may trail a new subscriber by a moment, so commands ("control") and lockstep
+        # messages, which must not be lost, are always put.
+        self._matching = True
+        self._match_listener = None
+        if qos != "control" and not lockstep:
+            self._match_listener = self._pub.declare_matching_listener(self._on_matching)
+            self._matching = bool(self._pub.matching_status.matching)
         self._seq = itertools.count(1)
         self._lock = threading.Lock()
         self._closed = False
@@ -63,15 +73,18 @@ class Publisher(Generic[M]):
         with self._lock:
             if self._closed:
                 return msg
-            # nobody subscribed (Zenoh would route the sample nowhere): skip the put, which on a
-            # session with peers still costs tens of microseconds (the physics' BaseWrench and
-            # StepTick in a plain realtime stack: ~5 % of its loop)
-            if not self._pub.matching_status.matching:
+            # nobody subscribed: skip the put, which on a session with peers still costs tens of
+            # microseconds (the physics' BaseWrench and StepTick in a plain realtime stack: ~5 %
+            # of its loop)
+            if not self._matching:
                 self.unmatched += 1
                 return msg
             self._send(data)
             self.count += 1
         return msg
+
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        self._matching = bool(status.matching)
 
     def close(self) -> None:
         """Undeclare the publisher (idempotent; waits for a ``put`` in progress)."""
@@ -80,6 +93,8 @@ class Publisher(Generic[M]):
                 return
             self._closed = True
             try:
+                if self._match_listener is not None:
+                    self._match_listener.undeclare()
                 self._pub.undeclare()
             except zenoh.ZError:
                 pass

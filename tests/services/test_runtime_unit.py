@@ -129,7 +129,7 @@ def test_publisher_fills_seq_and_stamp(session, sim_id):
         pub.put(SimControl(command="pause"))  # type: ignore[arg-type]
 
 
-def test_a_put_nobody_subscribes_to_is_not_sent_and_the_next_one_after_a_subscriber_is(hub, endpoint, sim_id):
+def test_a_put_nobody_subscribes_to_is_not_sent_and_puts_get_through_once_a_subscriber_is_there(hub, endpoint, sim_id):
     """Across two sessions (the subscriber in the peer the publisher connects to), as in a stack."""
     key = keys.topic(sim_id, "t", "tick")
     peer = open_session(connect=[endpoint])
@@ -140,16 +140,26 @@ def test_a_put_nobody_subscribes_to_is_not_sent_and_the_next_one_after_a_subscri
         with pytest.raises(TypeError):  # still encoded (a value msgspec cannot encode) when nobody listens
             pub.put(StepTick(step=object()))  # type: ignore[arg-type]
         sub = Subscriber(hub, key, StepTick)
-        deadline = time.monotonic() + 5.0
-        while not pub._pub.matching_status.matching and time.monotonic() < deadline:
-            time.sleep(0.01)  # polling a status with a deadline, not a sleep standing in for it
-        pub.put(StepTick(step=3))
-        got = sub.wait(timeout=2.0)
-        assert got is not None and got.step == 3 and (pub.count, pub.unmatched) == (1, 1)
+        deadline, step, got = time.monotonic() + 5.0, 1, None
+        while got is None and time.monotonic() < deadline:  # Zenoh tells the publisher of the new subscriber
+            step += 1
+            pub.put(StepTick(step=step))
+            got = sub.wait(timeout=0.05)
+        assert got is not None and got.step >= 2
+        assert pub.count >= 1 and pub.count + pub.unmatched == step
         sub.close()
         pub.close()
     finally:
         peer.close()
+
+
+def test_commands_and_lockstep_messages_are_put_even_with_no_subscriber_known(session, sim_id):
+    key = keys.topic(sim_id, "t", "control")
+    for pub in (Publisher(session, key, SimControl, qos="control"),
+                Publisher(session, key, SimControl, qos="realtime", lockstep=True)):
+        pub.put(SimControl(command="pause"))
+        assert (pub.count, pub.unmatched) == (1, 0)
+        pub.close()
 
 
 def test_close_while_another_thread_publishes_never_raises(session, sim_id):
