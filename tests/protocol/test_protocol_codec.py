@@ -232,3 +232,22 @@ def test_make_decoder_matches_decode():
         fast(encode(SAMPLES["ContactForces"])[:-1])
     with pytest.raises(DecodeError, match="^ContactForces: expected a bytes-like payload, got int"):
         fast(3)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("arr, problem", [
+    (Array(dtype="f8", shape=(-1,), data=memoryview(bytes(24))), "negative dimension in shape (-1,)"),
+    (Array(dtype="f8", shape=(2, 3), data=memoryview(bytes(24))), "expected 48 bytes for shape (2,3) float64, got 24"),
+    (Array(dtype="f8", shape=(3,), data=memoryview(bytes(20))), "expected 24 bytes for shape (3,) float64, got 20"),
+    (Array(dtype="f4", shape=(3,), data=memoryview(bytes(12))), "unknown dtype code 'f4'"),
+])
+def test_numpy_of_an_inconsistent_array_says_what_is_wrong(arr, problem):
+    """numpy() takes the consistent case first (a view whose shape is the declared one); a shape
+    with -1, which reshape would fill in, or a byte count that fits another shape, is still an error."""
+    with pytest.raises(ValueError, match=problem.replace("(", r"\(").replace(")", r"\)")):
+        arr.numpy()
+
+
+def test_numpy_of_consistent_arrays_including_empty_ones():
+    for values in (np.arange(6.0).reshape(2, 3), np.zeros((0, 3)), np.array([1, -2, 3], np.int32)):
+        view = to_array(values).numpy()
+        assert view.shape == values.shape and view.dtype == values.dtype and np.array_equal(view, values)
