@@ -41,10 +41,8 @@ class Array(msgspec.Struct, frozen=True, kw_only=True):
                     return a
             except (ValueError, TypeError):
                 pass
-        problem = array_problem(self)
-        if problem:
-            raise ValueError(problem)
-        return np.frombuffer(self.data, dtype=DTYPES[self.dtype]).reshape(self.shape)
+        # a consistent array took the path above, so array_problem names what is wrong
+        raise ValueError(array_problem(self) or f"inconsistent array: dtype {self.dtype!r}, shape {self.shape}")
 
 
 def to_array(values: Any, dtype: str | None = None) -> Array:

@@ -117,9 +117,10 @@ class PhysicsService(Service):
         p_target, q_target = pose.p_W.numpy(), pose.quat_W.numpy()
         p_now, q_now = self.sim.gripper_pose()
         # scalar math on the 3- and 4-vectors: NumPy's norm / arccos / dot cost ~20 us a step here
-        dp = (p_target - p_now).tolist()
-        dist, max_dist = math.sqrt(dp[0] * dp[0] + dp[1] * dp[1] + dp[2] * dp[2]), GRIPPER_MAX_SPEED * self.dt
-        p_new = p_target if dist <= max_dist else p_now + (p_target - p_now) * (max_dist / dist)
+        dp = p_target - p_now
+        dx, dy, dz = dp.tolist()
+        dist, max_dist = math.sqrt(dx * dx + dy * dy + dz * dz), GRIPPER_MAX_SPEED * self.dt
+        p_new = p_target if dist <= max_dist else p_now + dp * (max_dist / dist)
         # angle between the two orientations from the quaternion dot product (no scipy on the
         # common path, where the robot turns less than the bound in a step)
         cos_half = abs(sum(a * b for a, b in zip(q_now.tolist(), q_target.tolist())))

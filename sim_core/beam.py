@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim_core import _kernels as K
+from sim_core import _kernels_step as SK
 from sim_core.params import CatheterParams
 
 __all__ = ["BeamModel", "BeamState", "rest_configuration"]
@@ -95,8 +96,7 @@ class BeamState:
 
     def is_finite(self) -> bool:
         """True if no entry is NaN or infinite."""
-        return bool(np.isfinite(self.p).all() and np.isfinite(self.R).all()
-                    and np.isfinite(self.v).all() and np.isfinite(self.w).all())
+        return bool(SK.state_finite(self.p, self.R, self.v, self.w))
 
 
 def rest_configuration(model: BeamModel, p_W_base: np.ndarray, R_W_base: np.ndarray,

@@ -505,7 +505,7 @@ class Simulation:
                           st.max_backtracks,
                           ws.grad, ws.band, ws.kn, ws.chol, ws.dq, ws.tmp,
                           ws.nm, ws.mm, ws.dxw, ws.dthb, ws.dthw, ws.resid, ws.info)
-        if not ok or not SK.state_finite(g.p, g.R, g.v, g.w):
+        if not ok or not g.is_finite():
             return self._diverged("the Newton system is singular or not finite", static)
         if static:
             g.v[:] = 0.0
