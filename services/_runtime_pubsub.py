@@ -151,16 +151,31 @@ class Subscriber(Generic[M]):
             if callback is None:
                 raise ValueError(f"subscriber {key}: polled=N needs a callback (poll runs it)")
             self._sub = session.declare_subscriber(key, zenoh.handlers.RingChannel(self.polled))
+            # the channel is read through its handler, not the subscriber: a thread blocked in
+            # `recv` then does not hold the subscriber, which `close` (another thread) undeclares,
+            # and that closes the channel, so the blocked `poll(block=True)` returns
+            self._handler = self._sub.handler
         else:
             self._sub = session.declare_subscriber(key, self._on_sample)
 
-    def poll(self) -> int:
+    def poll(self, block: bool = False) -> int:
         """Polled subscribers: decode every waiting sample and run the callback on it, in order,
-        in this thread. Returns the number of samples taken (0 after `close`)."""
+        in this thread. Returns the number of samples taken (0 after `close`).
+
+        ``block``: first wait (the GIL released) until a sample arrives or the subscriber is
+        closed, so that a service driven by this input wakes once per sample and never for
+        nothing (see `Service.event_loop`); returns 0 only once closed.
+        """
         n = 0
+        if block and not self._closed:
+            try:
+                self._on_sample(self._handler.recv())
+                n = 1
+            except zenoh.ZError:  # closed (shutdown): the channel is empty and closed
+                return 0
         while not self._closed:
             try:
-                sample = self._sub.try_recv()
+                sample = self._handler.try_recv()
             except zenoh.ZError:  # undeclared under us (shutdown)
                 break
             if sample is None:

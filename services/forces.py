@@ -13,9 +13,9 @@ Publishes:
     rendered force|), max_haptic_force_N, stale_steps, wrench_subscribed (1 while the BaseWrench
     subscription is held).
 
-Clocks: in lockstep every ContactForces is answered as it arrives. In realtime the wrench and
-contact streams are polled every 0.5 ms (`POLL_HZ`) and only the newest waiting ContactForces is
-rendered: when the machine is too busy for this service to keep up, older steps are skipped
+Clocks: in lockstep every ContactForces is answered as it arrives. In realtime the service
+sleeps until a ContactForces arrives (`Service.event_loop`), then takes the waiting wrenches and
+renders only the newest waiting ContactForces: when the machine is too busy for this service to keep up, older steps are skipped
 (counted in ``stale_steps``) instead of queueing up (on a loaded 2-core machine that queue had
 held the rendered force 100+ ms behind the physics). ContactForces that
     `handle_forces` rejects (a node index out of range, NaN) are rendered as no force.
@@ -69,8 +69,6 @@ from sim_core.forces import GROUPING_MODELS, MODES
 __all__ = ["WRENCH_HISTORY", "ForcesConfigError", "ForcesParams", "ForcesService", "HapticRenderer",
            "Rendered", "StepPairer", "build_parser", "main", "point_at_node"]
 
-#: realtime: how often the wrench and contact streams are polled, Hz
-POLL_HZ = 2000.0
 _NO_NODE = np.zeros(0, dtype=np.int32)
 _NO_FORCE = np.zeros((0, 3))
 
@@ -112,12 +110,12 @@ class ForcesService(Service):
         polled = self.clock == "realtime"  # realtime: the newest step wins (module docstring)
         self._inbox: list[ContactForces] = []
         self._stale = 0
-        self._polled = polled
         self._wrench_sub: Subscriber[BaseWrench] | None = None
         self._wrench_wanted = True  # False once the ContactForces carry the base wrench
         self._sync_wrench_subscription()
-        self.subscribe("physics", "contacts", ContactForces, self._inbox.append if polled else self._on_contacts,
-                       qos="realtime", polled=polled)
+        self._contacts_sub = self.subscribe("physics", "contacts", ContactForces,
+                                            self._inbox.append if polled else self._on_contacts,
+                                            qos="realtime", polled=polled)
         self.subscribe("physics", "catheter_state", CatheterState, self._on_state, qos="data")
         for source in ("gateway", "viewer"):
             self.subscribe(source, "force_command", ForceHandlingCommand, self._on_command)
@@ -144,8 +142,10 @@ class ForcesService(Service):
         """Hold the BaseWrench subscription exactly while it is wanted (in the service's own
         thread: never undeclared from inside a Zenoh callback)."""
         if self._wrench_wanted and self._wrench_sub is None:
+            # a callback, not polled: the service wakes for ContactForces only, and a step held for its
+            # wrench is released as soon as the wrench arrives
             self._wrench_sub = self.subscribe("physics", "base_wrench", BaseWrench, self._on_wrench,
-                                              qos="realtime", polled=self._polled)
+                                              qos="realtime")
         elif not self._wrench_wanted and self._wrench_sub is not None:
             self._wrench_sub.close()
             self._wrench_sub = None
@@ -155,8 +155,8 @@ class ForcesService(Service):
         if self.clock == "lockstep":
             while not self.stop_event.wait(0.05):
                 self._sync_wrench_subscription()
-        else:
-            self.rate_loop(POLL_HZ, self._poll)
+        else:  # woken by each ContactForces (no polling period: no wake-up finds nothing to do)
+            self.event_loop(self._contacts_sub, self._poll)
 
     def _poll(self) -> None:
         """Realtime: the waiting wrenches (in order: they pair and may release a held step), then

@@ -219,6 +219,34 @@ class Service:
             rl.run()
         return rl
 
+    def event_loop(self, trigger: Subscriber[Any], fn: Callable[[], bool | None]) -> None:
+        """Run ``fn`` once for every wake-up by the polled subscriber ``trigger`` until stop (or
+        ``fn`` returns False): the thread sleeps until a sample arrives, runs the callback on it
+        (and on any others already waiting), then calls ``fn``, which typically polls the other
+        inputs and publishes. Against a `rate_loop` polling for the same input, a service
+        wakes once per sample instead of once per period: no wake-up finds nothing to do (each
+        costs ~20-50 us of CPU on a virtual machine), and the sample is handled at once instead
+        of at the next period (half a period later on average).
+
+        At stop, ``trigger`` is closed, which wakes the waiting thread.
+
+        Raises:
+            ValueError: ``trigger`` is not a polled subscriber of this service.
+        """
+        if not trigger.polled or trigger not in self._subscribers:
+            raise ValueError(f"{self.name}: event_loop needs a polled subscriber of this service")
+
+        def close_at_stop() -> None:
+            self.stop_event.wait()
+            trigger.close()
+
+        self._start_thread(close_at_stop, f"{self.name}-event-stop")
+        while not self.stop_event.is_set():
+            if not trigger.poll(block=True):
+                return  # closed: stopping
+            if fn() is False:
+                return
+
     def stop(self) -> None:
         """Ask the service to stop (thread-safe)."""
         self.stop_event.set()

@@ -17,6 +17,11 @@ from sim_core import _kernels_detect as DK
 
 __all__ = ["state_finite", "fill_loads", "prepare_guess", "set_velocities", "commit_state"]
 
+#: m: the gripper's unpredicted displacement below which `prepare_guess` does not shift the guess
+#: (round-off of a steady motion, e.g. the automatic insertion, is ~1e-20 m: left bit-for-bit as
+#: without the shift; the stack's uneven gripper is off by ~1 um)
+FOLLOW_MIN_M = 1e-9
+
 
 @njit(cache=True, error_model="numpy")
 def state_finite(p, R, v, w):
@@ -40,11 +45,32 @@ def fill_loads(f_ext, load, mass, gravity, f_user):
 
 
 @njit(cache=True, error_model="numpy")
+def _shift_closes_gap(elem, s, normal, gap0, off, v, dt, dp0, shift):
+    """Whether advancing every node by dt v + shift (node 0 by dp0) would close some constraint's
+    gap (measured from its barrier origin) by half or more."""
+    for c in range(elem.shape[0]):
+        i = elem[c]
+        dg = 0.0
+        for a in range(3):
+            di = dp0[a] if i == 0 else dt * v[i, a] + shift[a]
+            dj = dt * v[i + 1, a] + shift[a]
+            dg += normal[c, a] * ((1.0 - s[c]) * di + s[c] * dj)
+        g = gap0[c] - off[c]
+        if g + dg <= 0.5 * g:
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
 def prepare_guess(g_p, g_R, g_v, g_w, s_p, s_R, s_v, s_w, p_target, R_target, static, dt,
-                  c_elem, c_s, c_normal, c_gap0, c_off, dp0, work):
+                  c_elem, c_s, c_normal, c_gap0, c_off, dp0, shift, work, follow):
     """Initial Newton iterate (see `Simulation._prepare_guess`): the state, node 0 at the gripper
     target and, in dynamics, the other nodes advanced by their last velocity unless that would
-    close a constraint's gap by half. dp0 (3,) is scratch; work (6n,) is overwritten."""
+    close a constraint's gap by half. ``follow``: the other nodes also take, as a rigid
+    translation, the part of the gripper's displacement its last velocity did not predict (if over
+    `FOLLOW_MIN_M`), unless
+    that closes a gap by half (then as without it). dp0 and shift (3,) are scratch; work (6n,) is
+    overwritten."""
     g_p[:, :] = s_p
     g_R[:, :, :] = s_R
     g_v[:, :] = s_v
@@ -55,14 +81,19 @@ def prepare_guess(g_p, g_R, g_v, g_w, s_p, s_R, s_v, s_w, p_target, R_target, st
             g_R[0, a, b] = R_target[a, b]
     if static:
         return
+    n = s_v.shape[0]
+    for a in range(3):
+        dp0[a] = g_p[0, a] - s_p[0, a]
+        shift[a] = dp0[a] - dt * s_v[0, a] if follow else 0.0
+    shifted = follow and shift[0] * shift[0] + shift[1] * shift[1] + shift[2] * shift[2] > FOLLOW_MIN_M * FOLLOW_MIN_M
     if c_elem.shape[0]:
-        for a in range(3):
-            dp0[a] = g_p[0, a] - s_p[0, a]
-        if DK.predictor_closes_gap(c_elem, c_s, c_normal, c_gap0, c_off, s_v, dt, dp0):
+        if shifted and _shift_closes_gap(c_elem, c_s, c_normal, c_gap0, c_off, s_v, dt, dp0, shift):
+            shifted = False
+        if not shifted and DK.predictor_closes_gap(c_elem, c_s, c_normal, c_gap0, c_off, s_v, dt, dp0):
             return
-    for i in range(s_v.shape[0]):
+    for i in range(n):
         for a in range(3):
-            work[6 * i + a] = dt * s_v[i, a]
+            work[6 * i + a] = dt * s_v[i, a] + shift[a] if shifted else dt * s_v[i, a]
             work[6 * i + 3 + a] = dt * s_w[i, a]
     K.update_configuration(g_p, g_R, work, 1)
 

@@ -244,6 +244,10 @@ class Simulation:
         self._f_user = np.zeros((n, 6))
         self._f_ext = np.zeros((n, 6))
         self._dp0 = np.zeros(3)
+        self._shift = np.zeros(3)
+        #: the Newton guess moves the catheter with the gripper's unpredicted displacement (see
+        #: `_prepare_guess`); False: velocity extrapolation alone
+        self.guess_follows_gripper = True
         self._skin: dict[str, np.ndarray] | None = None  # detection cache (see _query_rows)
         self._pinned: tuple[np.ndarray, ...] | None = None  # planes of a retried step
         self.detection_skin = True  # False: query every row every step (same results, slower)
@@ -480,10 +484,18 @@ class Simulation:
     def _prepare_guess(self, static: bool) -> None:
         """Initial Newton iterate: node 0 at the gripper target; in dynamics the others advanced by
         their last velocity, unless that would close a constraint's gap by half (then at rest:
-        a scaled-down velocity step was tried and converged no faster, with larger force peaks)."""
+        a scaled-down velocity step was tried and converged no faster, with larger force peaks).
+
+        With `guess_follows_gripper` the others also take, as a rigid translation, the part of the
+        gripper's displacement this step that its last velocity did not predict (unless that closes
+        a gap by half). A gripper driven by the stack moves unevenly from step to step (its poses
+        and the physics steps are not in phase: 0, 1 or 2 increments per step); a stiff, damped
+        catheter follows its base nearly rigidly, so this guess saves Newton the iteration that
+        the velocity guess would need to catch up."""
         g, s, c = self._guess, self.state, self._cset
         SK.prepare_guess(g.p, g.R, g.v, g.w, s.p, s.R, s.v, s.w, self._p_target, self._R_target, static,
-                         self.dt, c.elem, c.s, c.normal, c.gap0, c.off, self._dp0, self._ws.tmp)
+                         self.dt, c.elem, c.s, c.normal, c.gap0, c.off, self._dp0, self._shift, self._ws.tmp,
+                         self.guess_follows_gripper)
 
     def _solve(self, static: bool, load: float, hmode: int | None = None,
                settings: _SolverSettings | None = None) -> bool:

@@ -258,6 +258,78 @@ def test_polled_subscriber_keeps_the_newest_samples_when_its_ring_is_full(sessio
         Subscriber(session, key, StepTick, polled=8)
 
 
+def test_blocking_poll_waits_for_a_sample_and_returns_when_closed_from_another_thread(session, sim_id):
+    key = keys.topic(sim_id, "t", "blocking")
+    seen: list[int] = []
+    sub = Subscriber(session, key, StepTick, lambda m: seen.append(m.step), polled=16)
+    pub = Publisher(session, key, StepTick, qos="realtime")
+    taken: list[int] = []
+    waiter = threading.Thread(target=lambda: taken.append(sub.poll(block=True)))
+    waiter.start()
+    waiter.join(0.2)
+    assert waiter.is_alive() and seen == []  # nothing sent yet: it waits
+    pub.put(StepTick(step=7))
+    waiter.join(5.0)
+    assert not waiter.is_alive() and taken == [1] and seen == [7]
+    # blocked again, then the subscriber is closed by another thread: the wait ends with 0
+    waiter = threading.Thread(target=lambda: taken.append(sub.poll(block=True)))
+    waiter.start()
+    waiter.join(0.2)
+    assert waiter.is_alive()
+    sub.close()
+    waiter.join(5.0)
+    assert not waiter.is_alive() and taken == [1, 0]
+
+
+class _Echo(Service):
+    """Woken by t/echo/in (StepTick): answers each wake-up on echo/out with the newest step seen."""
+
+    name = "echo"
+
+    def setup(self) -> None:
+        self.newest = -1
+        self.wakeups = 0
+        self.trigger = self.subscribe("t", "in", StepTick, self._on_in, qos="realtime", polled=True)
+        self.out = self.publisher("out", StepTick, qos="control")
+
+    def _on_in(self, msg: StepTick) -> None:
+        self.newest = msg.step
+
+    def _wake(self) -> None:
+        self.wakeups += 1
+        self.out.put(StepTick(step=self.newest))
+
+    def loop(self) -> None:
+        self.event_loop(self.trigger, self._wake)
+
+
+def test_event_loop_runs_once_per_wake_up_and_stops_promptly(session, sim_id):
+    ep = free_endpoint()
+    hub = open_session(listen=[ep])
+    try:
+        status = Subscriber(hub, keys.status(sim_id, "echo"), ServiceStatus)
+        out = Subscriber(hub, keys.topic(sim_id, "echo", "out"), StepTick)
+        svc = _Echo(runtime_args(["--connect", ep, "--sim-id", sim_id]))
+        result: list[int] = []
+        thread = threading.Thread(target=lambda: result.append(svc.run()))
+        thread.start()
+        assert status.wait(lambda m: m.state == "running", timeout=10.0) is not None
+        pub = Publisher(hub, keys.topic(sim_id, "t", "in"), StepTick, qos="control")
+        for k in range(1, 6):  # one at a time: each is answered before the next is sent
+            pub.put(StepTick(step=k))
+            assert out.wait(lambda m, k=k: m.step == k, timeout=5.0) is not None, f"step {k} not answered"
+        time.sleep(0.3)  # idle: an event loop does not wake without input (a rate loop would)
+        assert svc.wakeups == 5
+        t0 = time.monotonic()
+        svc.stop()
+        thread.join(5.0)
+        assert not thread.is_alive() and result == [0] and time.monotonic() - t0 < 2.0
+    finally:
+        hub.close()
+    with pytest.raises(ValueError, match="polled subscriber"):
+        svc.event_loop(Subscriber(session, keys.topic(sim_id, "t", "other"), StepTick, lambda m: None), lambda: None)
+
+
 # --- Service lifecycle in a thread ---------------------------------------------------------------
 class _Forces(Service):
     """Publishes forces/haptic_force (HapticForce) at 100 Hz; subscribes viewer/control (SimControl)."""

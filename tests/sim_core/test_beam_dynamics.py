@@ -67,6 +67,31 @@ def test_set_gripper_pose_copies_its_arrays_and_takes_read_only_views():
     sim.step(1)
     assert sim.node_positions()[0] == pytest.approx([2e-4, 0.0, 0.0], abs=1e-15)
 
+def test_the_newton_guess_follows_an_unevenly_driven_gripper():
+    """In the stack the gripper pose and the physics steps are not in phase: the base moves by 0, 1
+    or 2 increments a step. The guess that moves the catheter with the gripper's unpredicted
+    displacement converges in one Newton iteration where the velocity guess needs ~1.6, to the
+    same motion (within Newton's tolerance)."""
+    p = CatheterParams(length=0.2, n_nodes=100, outer_radius=1e-3, inner_radius=0.8e-3,
+                       young_modulus=1e10, poisson_ratio=0.49, density=1550.0)
+    runs = {}
+    for follow in (True, False):
+        sim = Simulation(p, vessel=None, dt=1e-3, gravity=(0.0, 0.0, -9.81), friction=0.1)
+        sim.guess_follows_gripper = follow
+        pos, q = sim.gripper_pose()
+        rng = np.random.default_rng(3)
+        iterations = []
+        for _ in range(300):
+            pos = pos + np.array([1e-6 * rng.choice([0.0, 1.0, 1.0, 2.0]), 0.0, 0.0])
+            sim.set_gripper_pose(pos, q)
+            sim.step(1)
+            iterations.append(sim.stats.solver_iterations)
+        runs[follow] = (float(np.mean(iterations[50:])), sim.node_positions())
+    assert runs[True][0] <= 1.05
+    assert runs[False][0] >= 1.4
+    assert np.abs(runs[True][1] - runs[False][1]).max() < 1e-8  # m: the same motion
+
+
 def test_twisting_the_gripper_turns_a_free_rod_rigidly():
     sim = Simulation(DEFAULT, gravity=(0.0, 0.0, 0.0))
     th = 0.1
