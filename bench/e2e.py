@@ -11,6 +11,10 @@ services' ``ServiceStatus`` at the end of the run; the latency percentiles cover
 ``--e2e-window`` samples (default 500: the steady state at the end of the run, not the start-up).
 
     .venv/bin/python bench/e2e.py [--duration 30] [--no-fmu] [--e2e-window 500] [--hops]
+                                  [--physics-priority auto|fifo|nice|none]
+
+``physics_sched`` says how the physics' stepping thread was scheduled (by default SCHED_FIFO where
+the process may, see ``services.physics.stepping_priority``).
 
 Before the stack starts, ``machine_floor_before_start`` measures what the machine alone does to a
 1 kHz loop (wake-up lateness of a 1 ms sleep loop, the CPU a wake-up costs, gaps in a busy loop):
@@ -162,6 +166,8 @@ def main() -> int:
                     help="latency figures over the gateway's last N samples, i.e. the end of the run "
                          "(default 500; 4096 keeps the whole run, start-up included)")
     ap.add_argument("--no-fmu", action="store_true", help="without the drive-dynamics FMU")
+    ap.add_argument("--physics-priority", choices=("auto", "fifo", "nice", "none"), default=None,
+                    help="the physics' --priority (default: the service's own default)")
     ap.add_argument("--hops", action="store_true",
                     help="also report the device sample's age at every topic of the chain (see above)")
     args = ap.parse_args()
@@ -169,8 +175,11 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="cathlab-e2e-"))
     binary = build(out_dir=tmp / "client")
     port = free_udp_port()
-    (tmp / "stack.toml").write_text(f'[services.gateway]\nargs = ["--udp-port", "{port}", '
-                                    f'"--e2e-window", "{args.e2e_window}"]\n')
+    stack = (f'[services.gateway]\nargs = ["--udp-port", "{port}", '
+             f'"--e2e-window", "{args.e2e_window}"]\n')
+    if args.physics_priority:
+        stack += f'[services.physics]\nargs = ["--priority", "{args.physics_priority}"]\n'
+    (tmp / "stack.toml").write_text(stack)
     sim_id = f"e2e{os.getpid()}"
     cmd = [sys.executable, "-m", "services.cli", "up", "--headless", "--clock", "realtime", "--device",
            "openhaptics-udp", "--stack", str(tmp / "stack.toml"), "--run-dir", str(tmp / "run"),
@@ -220,13 +229,18 @@ def main() -> int:
     step_ms = sorted(m.info.get("step_ms_median", 0.0) for m in physics)
     result = {
         "benchmark": "e2e", "duration_s": args.duration, "fmu": not args.no_fmu,
-        "device_packets_hz": 1000,
+        "physics_priority": args.physics_priority or "default", "device_packets_hz": 1000,
         "e2e_latency_ms_median": info.get("e2e_latency_ms_median"),
         "e2e_latency_ms_p99": info.get("e2e_latency_ms_p99"),
         "e2e_samples": info.get("e2e_samples"), "e2e_window_samples": args.e2e_window,
         "udp_in_to_operator_command_us_median": info.get("latency_median_us"),
         "physics_real_time_factor_median": rtf[len(rtf) // 2] if rtf else None,
         "physics_step_ms_median": step_ms[len(step_ms) // 2] if step_ms else None,
+        # the stepping thread's scheduling as the physics reports it (services.physics.stepping_priority)
+        "physics_sched": ("fifo:%d" % physics[-1].info["sched_fifo_priority"]
+                          if physics and physics[-1].info.get("sched_fifo_priority") else
+                          "nice:%d" % physics[-1].info["nice"] if physics and physics[-1].info.get("nice") else
+                          "normal"),
         "targets": {"e2e_latency_ms_p99": 5.0, "physics_real_time_factor": 1.0},
         "cpu_share_of_one_core": shares,
         "machine_floor_before_start": floor,

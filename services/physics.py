@@ -8,7 +8,8 @@ Publishes:
     ``physics/base_wrench`` (BaseWrench), ``physics/contacts`` (ContactForces) and
     ``physics/tick`` (StepTick) every step, in that order;
     ``physics/status`` (ServiceStatus) with ``info``: step_rate_hz, real_time_factor,
-    contacts, step_ms_median, sim_time.
+    contacts, step_ms_median, sim_time, sched_fifo_priority / nice (the stepping thread's
+    scheduling in realtime, see `stepping_priority`).
 
 Clocks: ``realtime`` free-runs against the wall clock on the latest gripper pose (a slow step
 is not made up for: the real-time factor reports it); ``lockstep`` advances step k only once the
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import threading
 import time
 from collections import deque
@@ -39,6 +41,43 @@ _EMPTY_I = np.zeros(0, np.int32)
 _EMPTY_3 = np.zeros((0, 3))
 
 
+#: realtime: SCHED_FIFO priority of the stepping thread (``--priority fifo``; 1-99, low: above
+#: every normal thread, below the kernel's own real-time threads).
+FIFO_PRIORITY = 10
+#: realtime: nice value of the stepping thread with ``--priority nice`` (needs CAP_SYS_NICE).
+NICE_BOOST = -5
+
+
+def stepping_priority(policy: str) -> str:
+    """Raise the calling thread's scheduling for stepping against the wall clock; returns what it got
+    ("fifo:10", "nice:-5" or "normal").
+
+    On a machine the stack saturates (2 cores, five processes waking at 1 kHz), the stepping
+    thread lost its core to the others' wake-ups in the middle of steps: a step of 0.3 ms of CPU
+    took ~1 ms of wall time and the physics fell behind real time. Under SCHED_FIFO it runs
+    whenever it is runnable; the other threads of the process (Zenoh's, the status thread) keep
+    their normal priority. ``auto`` takes FIFO only with >= 2 CPUs: a FIFO thread that cannot
+    keep up never sleeps and would leave a single CPU to the rest of the stack only the kernel's
+    real-time throttling share (5 %). Without the privilege (CAP_SYS_NICE / RLIMIT_RTPRIO) it
+    falls back as ``--priority`` says.
+    """
+    if policy == "none":
+        return "normal"
+    cpus = len(os.sched_getaffinity(0))
+    if policy == "fifo" or (policy == "auto" and cpus >= 2):
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))  # 0: this thread
+            return f"fifo:{FIFO_PRIORITY}"
+        except (PermissionError, OSError):
+            if policy == "fifo":
+                return "normal"
+    try:  # Linux: PRIO_PROCESS with a thread id sets that thread's nice value
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), NICE_BOOST)
+        return f"nice:{NICE_BOOST}"
+    except (PermissionError, OSError):
+        return "normal"
+
+
 class PhysicsService(Service):
     """The physics process: sim_core.Simulation wired to the bus (see module docstring)."""
 
@@ -48,6 +87,8 @@ class PhysicsService(Service):
         super().__init__(args)
         self.state_rate_hz: float = args.state_rate
         self.wait_for: list[str] = list(args.wait_for)
+        self.priority: str = args.priority
+        self._priority = "normal"
         self._lock = threading.Condition()
         self._pose: GripperPose | None = None              # realtime: latest
         self._poses: dict[int, GripperPose] = {}            # lockstep: by step
@@ -235,6 +276,8 @@ class PhysicsService(Service):
 
     def _loop_realtime(self) -> None:
         """Free-run against the wall clock: step while sim time lags wall time."""
+        self._priority = stepping_priority(self.priority)
+        self.log.info("stepping thread scheduling: %s (--priority %s)", self._priority, self.priority)
         t_wall0 = time.perf_counter()
         sim_t0 = float(self.sim.time)
         window: deque[tuple[float, float]] = deque(maxlen=2000)
@@ -291,6 +334,9 @@ class PhysicsService(Service):
             "step_ms_median": median * 1e3 if times else 0.0,
             "step_ms_p99": times[int(0.99 * (len(times) - 1))] * 1e3 if times else 0.0,
             "real_time_factor": float(self._rtf),
+            # the stepping thread's scheduling (stepping_priority): SCHED_FIFO priority, nice value
+            "sched_fifo_priority": float(self._priority.split(":")[1]) if self._priority.startswith("fifo") else 0.0,
+            "nice": float(self._priority.split(":")[1]) if self._priority.startswith("nice") else 0.0,
             "contacts": float(getattr(self, "_last_contacts", 0)),
             "sim_time": float(self.sim.time) if hasattr(self, "sim") else 0.0,
             "step": float(self.sim.step_index) if hasattr(self, "sim") else 0.0,
@@ -302,6 +348,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_runtime_args(parser)
     parser.add_argument("--state-rate", type=float, default=60.0, metavar="HZ",
                         help="CatheterState publication rate in sim time (default 60 Hz)")
+    parser.add_argument("--priority", choices=("auto", "fifo", "nice", "none"), default="auto",
+                        help="realtime: scheduling of the stepping thread. 'fifo': SCHED_FIFO priority "
+                             f"{FIFO_PRIORITY}; 'nice': nice {NICE_BOOST}; 'auto' (default): fifo if the process may "
+                             "and has >= 2 CPUs, else nice if it may, else none; 'none': as started. "
+                             "See stepping_priority")
     parser.add_argument("--wait-for", action="append", default=[], metavar="SERVICE",
                         help="lockstep: wait for this service's liveliness before step 0 (repeatable; "
                              "the launcher passes every other service of the stack)")
