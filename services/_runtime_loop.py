@@ -25,12 +25,18 @@ class RateLoop:
     """
 
     def __init__(self, hz: float, fn: Callable[[], bool | None], stop_event: threading.Event,
-                 spin_s: float = 2e-4, window: int = 1000) -> None:
-        """Raises: ValueError: ``hz`` is not positive and finite."""
+                 spin_s: float = 2e-4, window: int = 1000, wakeable: bool = False) -> None:
+        """``wakeable``: `wake` may bring a tick forward (the loop then notices a stop request at
+        its next deadline, at most a period later, instead of at once).
+
+        Raises: ValueError: ``hz`` is not positive and finite."""
         if not (0 < hz < float("inf")):
             raise ValueError(f"rate loop: hz must be positive and finite, got {hz}")
         self.hz, self.period_s, self.fn, self.stop_event = hz, 1.0 / hz, fn, stop_event
         self.spin_s = spin_s
+        self.wakeable = wakeable
+        self._wake = threading.Event()
+        self.wakeups = 0  # ticks brought forward by `wake`
         self._periods = np.zeros(window)  # preallocated ring buffer of measured periods, s
         self.ticks = 0
         self.overruns = 0
@@ -48,10 +54,37 @@ class RateLoop:
         n = min(self.ticks - 1, self._periods.size)
         return 0.0 if n < 2 else float(self._periods[:n].std())
 
-    def _sleep_until(self, deadline: float) -> bool:
-        """Sleep (interruptibly) then spin until ``deadline``; False if stop was requested."""
-        remaining = deadline - time.perf_counter()
-        if remaining > self.spin_s and self.stop_event.wait(remaining - self.spin_s):
+    def wake(self) -> None:
+        """Wakeable loops: bring the next tick forward to now (thread-safe; e.g. from a Zenoh callback when the input
+        the loop works on arrives), unless the last tick was less than half a period ago (then
+        the tick stays at its deadline). A tick brought forward restarts the deadlines from it,
+        so a loop woken by a steady input stream ticks in phase with it, once per sample, instead
+        of half a period after it on average; without input it keeps its rate."""
+        self._wake.set()
+
+    def _sleep_until(self, deadline: float) -> bool | None:
+        """Sleep then spin until ``deadline``; False if stop was requested, None if woken
+        (`wake`) at least half a period after the last tick."""
+        if not self.wakeable:
+            remaining = deadline - time.perf_counter()
+            if remaining > self.spin_s and self.stop_event.wait(remaining - self.spin_s):
+                return False
+            while time.perf_counter() < deadline:
+                pass
+            return not self.stop_event.is_set()
+        while True:
+            remaining = deadline - time.perf_counter()
+            if remaining <= self.spin_s:
+                break
+            if self._wake.wait(remaining - self.spin_s):
+                self._wake.clear()
+                if self.stop_event.is_set():
+                    return False
+                if time.perf_counter() - self.tick_time >= 0.5 * self.period_s:
+                    return None
+                continue  # too soon after the last tick: keep to the deadline
+            break
+        if self.stop_event.is_set():
             return False
         while time.perf_counter() < deadline:
             pass
@@ -62,9 +95,13 @@ class RateLoop:
         t0 = self.start_time = time.perf_counter()
         k, last = 0, t0
         while not self.stop_event.is_set():
-            if not self._sleep_until(t0 + k * self.period_s):
+            slept = self._sleep_until(t0 + k * self.period_s)
+            if slept is False:
                 return
             now = time.perf_counter()
+            if slept is None:  # woken: deadline k is now
+                self.wakeups += 1
+                t0 = now - k * self.period_s
             if self.ticks:
                 self._periods[(self.ticks - 1) % self._periods.size] = now - last
             last = self.tick_time = now

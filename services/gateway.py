@@ -174,6 +174,8 @@ class GatewayService(Service):
             self._force_step, self._force_time = msg.step, msg.sim_time
             if msg.trace_ns > self._trace_ns:
                 self._trace_ns, self._trace_pending = msg.trace_ns, True
+        if self.render_loop is not None:  # render it now, not half a period later on average
+            self.render_loop.wake()
 
     def on_tick(self, msg: StepTick) -> None:
         """Lockstep: read the device once at (k+1)*dt and publish step k+1."""
@@ -248,7 +250,10 @@ class GatewayService(Service):
         assert self.device is not None
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         self._t0 = time.monotonic()
-        self.render_loop = RateLoop(self.params.rate_hz, self._render, self.stop_event, spin_s=0.0)
+        # the render ticks at the device rate, brought forward to each HapticForce's arrival (at
+        # most one tick per half period): in phase with the force stream, each force reaches the
+        # device as it arrives; the device is still written from this thread only
+        self.render_loop = RateLoop(self.params.rate_hz, self._render, self.stop_event, spin_s=0.0, wakeable=True)
         render = threading.Thread(target=self._guarded(self.render_loop.run), name="gateway-render", daemon=True)
         render.start()
         try:

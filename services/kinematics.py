@@ -19,10 +19,12 @@ Clocks:
     Velocity limits use the scene's physics dt.
     ``realtime``: increments are composed into the target as they arrive; the service ticks at
     ``--rate`` Hz, each tick solving once and publishing one JointState and one GripperPose
-    (``step`` = that of the latest OperatorCommand). With FMU feedback the tick publishes the
+    (``step`` = that of the latest OperatorCommand). An arriving OperatorCommand (with FMU
+    feedback: an arriving JointState) brings the next tick forward to its arrival, at most once
+    per half period (`Service.rate_loop` ``wake_on``): the ticks fall in phase with that stream. With FMU feedback the tick publishes the
     GripperPose only when a new ``fmu/joint_state`` arrived since the last one, carrying that
     JointState's ``trace_ns`` (the command the drive's state answers). Velocity
-    limits use 1/rate.
+    limits use the time since the previous tick, at most 1/rate.
 At start (both clocks) the home JointState and GripperPose are published with ``step=0``;
 until the first OperatorCommand, both are published again (step 0) whenever a service's
 liveliness token appears (late joiners — the physics, the FMU — get the home state).
@@ -100,10 +102,11 @@ class KinematicsService(Service):
         self.pub_pose = self.publisher("gripper_pose", GripperPose, qos="realtime")
         # realtime: the inputs are taken in the tick's thread (see Service.poll_inputs)
         polled = self.clock == "realtime"
-        self.subscribe("gateway", "operator_command", OperatorCommand, self.on_command, qos="realtime",
-                       polled=polled)
+        self._inputs = [self.subscribe("gateway", "operator_command", OperatorCommand, self.on_command,
+                                       qos="realtime", polled=polled)]
         if self.feedback == "fmu":
-            self.subscribe("fmu", "joint_state", JointState, self.on_joint_state, qos="realtime", polled=polled)
+            self._inputs.append(self.subscribe("fmu", "joint_state", JointState, self.on_joint_state,
+                                               qos="realtime", polled=polled))
         self.subscribe("viewer", "control", SimControl, self.on_control, qos="control")
         with self._lock:
             self.pub_joints.put(self.core.joint_command(step=0, sim_time=0.0))
@@ -207,6 +210,11 @@ class KinematicsService(Service):
 
     def _tick(self) -> None:
         self.poll_inputs()
+        # the velocity limit of this solve: the time since the last one, at most a period (a tick
+        # brought forward by an input comes less than a period after the previous one)
+        now = time.perf_counter()
+        self.core.dt = min(max(now - self._last_tick, 1e-6), 1.0 / self.rate_hz)
+        self._last_tick = now
         with self._lock:
             self._solve_and_publish(self._step, self._sim_time)
             if self.feedback == "fmu" and self._actual_new:
@@ -220,7 +228,13 @@ class KinematicsService(Service):
         if self.clock == "lockstep":
             self.stop_event.wait()
         else:
-            self.rate_loop(self.rate_hz, self._tick)
+            self._last_tick = time.perf_counter()
+            # ticks in phase with the input: a command is solved as it arrives, not half a period
+            # later on average; with FMU feedback the drive's state paces the ticks instead (one
+            # tick per JointState answers it and takes the commands waiting; waking for both
+            # streams doubled the ticks on a machine the stack saturates)
+            wake_on = self._inputs[1:] if self.feedback == "fmu" else self._inputs[:1]
+            self.rate_loop(self.rate_hz, self._tick, wake_on=wake_on)
 
     def status_info(self) -> dict[str, float]:
         with self._lock:  # called from the status thread while ticks append

@@ -12,7 +12,8 @@ Publishes:
     scheduling in realtime, see `stepping_priority`).
 
 Clocks: ``realtime`` free-runs against the wall clock on the latest gripper pose (a slow step
-is not made up for: the real-time factor reports it); ``lockstep`` advances step k only once the
+is not made up for: the real-time factor reports it); a pose's arrival may start the next step
+up to `EARLY_STEP` of a step early, so the steps fall in phase with the poses; ``lockstep`` advances step k only once the
 GripperPose of step k has arrived (see docs/contracts.md), so a run is bit-for-bit repeatable.
 """
 from __future__ import annotations
@@ -35,6 +36,10 @@ from services.runtime import LivelinessWatcher, Service, add_runtime_args
 #: limits are 0.15 m/s and 2π rad/s; see `PhysicsService._apply_pose`).
 GRIPPER_MAX_SPEED = 0.08
 GRIPPER_MAX_RATE = 2.0 * np.pi
+#: realtime: a step on a pose that arrived since the last step may start this fraction of a step
+#: ahead of the wall clock (sim time then leads by less than a step; the real-time factor over
+#: any window stays that of the wall clock).
+EARLY_STEP = 0.9
 #: lockstep: re-publish the last tick after this long without the next input, s.
 STALL_REPUBLISH_S = 1.0
 _EMPTY_I = np.zeros(0, np.int32)
@@ -91,6 +96,8 @@ class PhysicsService(Service):
         self._priority = "normal"
         self._lock = threading.Condition()
         self._pose: GripperPose | None = None              # realtime: latest
+        self._pose_new = False                              # realtime: not yet stepped on
+        self._wake = threading.Event()                      # realtime: a pose arrived
         self._poses: dict[int, GripperPose] = {}            # lockstep: by step
         self._paused = False
         self._reset = False
@@ -111,8 +118,11 @@ class PhysicsService(Service):
         self.pub_wrench = self.publisher("base_wrench", BaseWrench, qos="realtime")
         self.pub_tick = self.publisher("tick", StepTick, qos="realtime")
         # realtime: the poses are taken in the stepping thread, before each step (Service.poll_inputs)
-        self.subscribe("kinematics", "gripper_pose", GripperPose, self._on_pose, qos="realtime",
-                       polled=self.clock == "realtime")
+        poses = self.subscribe("kinematics", "gripper_pose", GripperPose, self._on_pose, qos="realtime",
+                               polled=self.clock == "realtime")
+        if self.clock == "realtime":  # a pose's arrival ends the wait for the next step (EARLY_STEP)
+            assert self.session is not None
+            self._wakers.append(self.session.declare_subscriber(poses.key, lambda _sample: self._wake.set()))
         self.subscribe("viewer", "control", SimControl, self._on_control)
         self._state_every = max(1, round(1.0 / (self.state_rate_hz * self.dt)))
 
@@ -128,6 +138,7 @@ class PhysicsService(Service):
     def _on_pose(self, msg: GripperPose) -> None:
         with self._lock:
             self._pose = msg
+            self._pose_new = True
             if self.clock == "lockstep":
                 self._poses[msg.step] = msg
             self._lock.notify_all()
@@ -285,18 +296,23 @@ class PhysicsService(Service):
             self.poll_inputs()
             with self._lock:
                 self._maybe_reset()
-                paused, pose = self._paused, self._pose
+                paused, pose, new = self._paused, self._pose, self._pose_new
             now = time.perf_counter()
             if paused:
                 t_wall0, sim_t0 = now, float(self.sim.time)
                 self.stop_event.wait(0.01)
                 continue
             behind = (now - t_wall0) - (float(self.sim.time) - sim_t0)
-            if behind < 0.0:
-                self._sleep_until(now - behind)
+            # a pose not yet stepped on may be stepped on up to EARLY_STEP of a step ahead of the
+            # wall clock: the steps fall in phase with the poses instead of half a step after them
+            lead = EARLY_STEP * self.dt if new else 0.0
+            if behind < -lead:
+                self._sleep_until(now - behind - lead)
                 continue
             if behind > 0.1:   # more than 100 ms late: do not try to catch up, re-anchor
                 t_wall0, sim_t0 = now - 0.0, float(self.sim.time)
+            with self._lock:
+                self._pose_new = False
             self._step_once(pose)
             window.append((time.perf_counter(), float(self.sim.time)))
             if len(window) > 10:
@@ -309,8 +325,8 @@ class PhysicsService(Service):
         chain's other processes (py-spy: 8 % of this process's samples). A late wake-up is made
         up for by the loop, which steps at once while sim time lags the wall clock."""
         remaining = t - time.perf_counter()
-        if remaining > 0.0:
-            self.stop_event.wait(remaining)
+        if remaining > 0.0 and self._wake.wait(remaining):  # a pose arrived: the loop looks again
+            self._wake.clear()
 
     def _update_rtf_lockstep(self) -> None:
         k = int(self.sim.step_index)

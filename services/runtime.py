@@ -111,6 +111,7 @@ class Service:
         self._publishers: list[Publisher[Any]] = []
         self._subscribers: list[Subscriber[Any]] = []
         self._loops: list[RateLoop] = []
+        self._wakers: list[zenoh.Subscriber[Any]] = []  # payload-free subscriptions of rate_loop(wake_on=)
         self._threads: list[threading.Thread] = []
         self._watchdog: threading.Timer | None = None
         self._token: zenoh.LivelinessToken | None = None
@@ -199,20 +200,29 @@ class Service:
 
     # --- helpers ---------------------------------------------------------------------------
     def rate_loop(self, hz: float, fn: Callable[[], bool | None], background: bool = False,
-                  spin_s: float = 0.0) -> RateLoop:
+                  spin_s: float = 0.0, wake_on: Sequence[Subscriber[Any]] = ()) -> RateLoop:
         """Run ``fn`` at ``hz`` until stop (or ``fn`` returns False); its rate/jitter go in the status.
 
         ``spin_s``: busy-wait this long before each deadline for sub-0.1 ms precision. Off by
         default: at 1 kHz a 0.2 ms spin burns a fifth of a core per service, which on a small
         machine the physics needs more than a kinematics or FMU participant needs precision.
 
+        ``wake_on``: subscribers whose samples bring the next tick forward (`RateLoop.wake`, at
+        most one tick per half period): the loop then works on an input as it arrives instead of
+        half a period later on average. Each gets a second, payload-free Zenoh subscription on
+        its key whose callback only wakes the loop; the samples themselves are still taken
+        (polled) by ``fn``.
+
         Blocks the caller unless ``background`` (then a thread runs it and `run` joins it).
 
         Raises:
             ValueError: ``hz`` is not positive and finite.
         """
-        rl = RateLoop(hz, fn, self.stop_event, spin_s=spin_s)
+        rl = RateLoop(hz, fn, self.stop_event, spin_s=spin_s, wakeable=bool(wake_on))
         self._loops.append(rl)
+        session = self._require_session()
+        for sub in wake_on:
+            self._wakers.append(session.declare_subscriber(sub.key, lambda _sample, wake=rl.wake: wake()))
         if background:
             self._start_thread(self._guarded(rl.run), f"{self.name}-rate")
         else:
@@ -375,6 +385,11 @@ class Service:
             pass
         for sub in self._subscribers:
             sub.close()
+        for waker in self._wakers:
+            try:
+                waker.undeclare()
+            except zenoh.ZError:
+                pass
         for pub in (*self._publishers, status_pub):
             pub.close()
         if self._token is not None:

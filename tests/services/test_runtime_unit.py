@@ -85,6 +85,34 @@ def test_rate_loop_stops_promptly_and_rejects_bad_rates():
             RateLoop(bad, lambda: None, stop)
 
 
+def test_a_wakeable_rate_loop_ticks_at_a_wake_up_after_half_a_period_and_restarts_its_deadlines():
+    period = 0.2  # 5 Hz: the wake-ups below fall well inside a period, even on a loaded machine
+    ticks: list[float] = []
+    woken_at: list[float] = []
+    loop: RateLoop
+
+    def fn() -> bool:
+        ticks.append(time.perf_counter())
+        if len(ticks) == 2:  # a wake-up a quarter period after this tick is too soon: ignored
+            threading.Timer(0.25 * period, lambda: (woken_at.append(time.perf_counter()), loop.wake())).start()
+        if len(ticks) == 3:  # one at 0.6 of a period brings the next tick forward
+            threading.Timer(0.6 * period, lambda: (woken_at.append(time.perf_counter()), loop.wake())).start()
+        return len(ticks) < 5
+
+    loop = RateLoop(1.0 / period, fn, threading.Event(), spin_s=0.0, wakeable=True)
+    loop.run()
+    gaps = np.diff(ticks)
+    assert gaps[1] > 0.9 * period                  # tick 3 kept its deadline
+    assert ticks[3] - woken_at[1] < 0.3 * period   # tick 4 came at the wake-up ...
+    assert gaps[2] < 0.85 * period                 # ... before its deadline
+    assert gaps[3] > 0.9 * period                  # and tick 5 one period after it
+    assert loop.wakeups == 1
+    # a loop that is not wakeable ignores wake()
+    plain = RateLoop(100.0, lambda: None, threading.Event())
+    plain.wake()
+    assert not plain.wakeable
+
+
 # --- sessions, QoS -------------------------------------------------------------------------------
 def test_qos_presets_and_lockstep_never_drops():
     assert qos_kwargs("realtime")["priority"] == zenoh.Priority.REAL_TIME
