@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from sim_core import CatheterParams, Simulation, SimulationDiverged
+from sim_core import CatheterParams, Simulation, SimulationDiverged, load_kernels
 from sim_core.analytic_vessels import straight_tube
 from sim_core.simulation import BARRIER_DISTANCE_M
 
@@ -115,6 +115,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="shorter runs (smoke test of the bench)")
     args = ap.parse_args(argv)
+    # every kernel numba has cached, loaded before any timing: a step that first meets a contact
+    # or a sub-step would otherwise also time the ~10 ms load of its kernels
+    load_kernels()
     depth = 0.03 if args.quick else 0.15
     steps = 30 if args.quick else 200
     result = {

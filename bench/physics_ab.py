@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from sim_core import Simulation
+from sim_core import Simulation, load_kernels
 
 
 def _override(sim: Simulation, spec: str) -> None:
@@ -51,6 +51,7 @@ def main(argv: list[str] | None = None) -> int:
                     "whose ratio (~1) is the pairing's own noise")
     ap.add_argument("--steps", type=int, default=3000, help="steps of each insertion (default 3000 = 150 mm)")
     args = ap.parse_args(argv)
+    load_kernels()  # every cached kernel loaded before any timing
     a, b = Simulation.from_scene(None), Simulation.from_scene(None)
     for spec in args.overrides:
         _override(b, spec)

@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from sim_core import Simulation
+from sim_core import Simulation, load_kernels
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -29,6 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--eps", type=float, default=1e-10, help="displacement step between copies, m (default 1e-10)")
     ap.add_argument("--steps", type=int, default=3000, help="steps of each insertion (default 3000 = 150 mm)")
     args = ap.parse_args(argv)
+    load_kernels()  # every cached kernel loaded before any timing
     if args.runs < 1 or args.steps < 1:
         raise SystemExit("physics_spread: --runs and --steps must be >= 1")
     sims = []

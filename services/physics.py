@@ -127,12 +127,17 @@ class PhysicsService(Service):
         self._state_every = max(1, round(1.0 / (self.state_rate_hz * self.dt)))
 
     def _warm_up(self) -> None:
-        """Compile (or load from numba's cache) every kernel before the token says "ready":
-        one step, then back to the initial state, so the first real step is not seconds late."""
+        """Compile (or load from numba's cache) every kernel before the token says "ready": all
+        the cached ones (`sim_core.load_kernels`: a step that first met a contact or a sub-step
+        otherwise stalled 10-50 ms on loading its kernels, mid-run), then one step, then back to
+        the initial state, so that no step is seconds or tens of milliseconds late."""
+        from sim_core import load_kernels  # noqa: PLC0415
+
         t0 = time.perf_counter()
+        loaded = load_kernels()
         self.sim.step(1)
         self.sim.reset()
-        self.log.info("physics kernels ready in %.2f s", time.perf_counter() - t0)
+        self.log.info("physics kernels ready in %.2f s (%d loaded from numba's cache)", time.perf_counter() - t0, loaded)
 
     # -- inputs (Zenoh threads) --------------------------------------------------------
     def _on_pose(self, msg: GripperPose) -> None:

@@ -23,6 +23,7 @@ _EXPORTS: dict[str, str] = {
     "load_scene": "sim_core.scene",
     "Scene": "sim_core.scene",
     "ConfigError": "sim_core.scene",
+    "load_kernels": "sim_core._warm",
 }
 
 __all__ = sorted(_EXPORTS)

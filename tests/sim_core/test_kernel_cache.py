@@ -39,3 +39,42 @@ def test_a_custom_numba_cache_dir_is_left_alone(tmp_path: Path, monkeypatch) -> 
     cached.write_bytes(b"x")
     assert not sim_core._drop_stale_kernel_cache(pkg)
     assert cached.exists()
+
+
+_SCENARIO = """
+import json, sys
+import sim_core
+from numba.core.dispatcher import Dispatcher
+from sim_core import Simulation, load_kernels
+import importlib, pathlib
+here = pathlib.Path(sim_core.__file__).resolve().parent
+mods = [importlib.import_module("sim_core." + p.stem) for p in sim_core._kernel_sources(here)]
+def overloads():
+    return {(m.__name__, k): len(v.overloads) for m in mods for k, v in vars(m).items() if isinstance(v, Dispatcher)}
+loaded = load_kernels() if sys.argv[1] == "load" else 0
+before = overloads()
+sim = Simulation.from_scene(None)
+sim.set_auto_insertion(0.05)
+sim.step(700)  # 35 mm: through the inlet, first contacts with the wall of `curved`
+after = overloads()
+print(json.dumps({"loaded": loaded, "new": sorted(f"{m}.{k}" for (m, k), n in after.items() if n > before[(m, k)])}))
+"""
+
+
+def test_load_kernels_loads_what_a_contact_run_needs_before_its_first_step(tmp_path: Path) -> None:
+    """A fresh process that calls `sim_core.load_kernels` first loads no kernel during the steps (a
+    first contact otherwise stalled a step 10-50 ms on loading its kernels); without it, it does."""
+    import json
+    import subprocess
+    import sys
+
+    def run(mode: str) -> dict:
+        out = subprocess.run([sys.executable, "-c", _SCENARIO, mode], capture_output=True, text=True,
+                             timeout=600, check=True)
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    cold = run("no")  # also fills numba's cache for this checkout if it was empty
+    assert cold["new"], "the run first called no kernel during its steps?"
+    warm = run("load")
+    assert warm["loaded"] > 0
+    assert warm["new"] == [], f"kernels loaded during the steps: {warm['new']}"
