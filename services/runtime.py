@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import logging
 import os
 import signal
@@ -355,6 +356,12 @@ class Service:
         try:
             status_pub.put(self.make_status())
             self.setup()
+            # Everything set up so far (modules, the scene, the model, the session's objects) is
+            # moved out of the collector's reach: a full collection of a service's ~160 000
+            # start-up objects takes 70-85 ms here, a stall of the whole chain behind it; after
+            # the freeze a collection looks at the objects made since (~0.01 ms).
+            gc.collect()
+            gc.freeze()
             # The token means "ready": declared only once every subscription and publisher exists,
             # so a peer that sees it (the launcher, a lockstep physics) can rely on being heard.
             assert self.session is not None

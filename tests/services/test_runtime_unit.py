@@ -1,6 +1,7 @@
 """Runtime pieces in one process: rate loop, publisher/subscriber wrappers, Service lifecycle."""
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 import time
@@ -404,7 +405,11 @@ def test_service_publishes_status_and_stops_on_command(session, sim_id):
         assert not thread.is_alive() and result == [0]
         final = status.wait(lambda m: m.state == "stopping", timeout=2.0)
         assert final is not None and final.info["commands"] == 2.0 and final.info["published"] > 10
+        # the objects of the set-up were frozen out of the collector's reach (a full collection of
+        # them is a stall of tens of milliseconds)
+        assert gc.get_freeze_count() > 1000
     finally:
+        gc.unfreeze()
         hub.close()
 
 
