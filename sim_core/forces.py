@@ -347,6 +347,10 @@ def handle_forces(
 
     if base is not None and not verbosity:  # mode 4 needs no clusters
         return [_reaction(base)]
+    if node_a.shape[0] == 0:  # no contact (most steps of a free catheter): no cluster, no node sums
+        if base is not None:
+            return [_reaction(base)]
+        return _select(mode, np.zeros(0), np.zeros((0, 3)), False)
     f = node_forces(node_a, force_a, n_nodes)
     m = np.sqrt(np.einsum("ij,ij->i", f, f))
     # force-bearing: |f_i| > 0 and |f_i| >= threshold (one comparison either way)
