@@ -392,15 +392,15 @@ def append_planes(p, radius, lag_normal, elem, s, point, normal, t1, t2, gap, su
 
 
 @njit(cache=True, error_model="numpy")
-def predictor_closes_gap(elem, s, normal, gap0, off, v, dt, dp0):
-    """Whether advancing every node by dt v (node 0 by dp0 instead) would close some constraint's
-    gap (measured from its barrier origin) by half or more."""
+def predictor_closes_gap(elem, s, normal, gap0, off, v, dt, dp0, shift):
+    """Whether advancing every node by dt v + shift (node 0 by dp0 instead) would close some
+    constraint's gap (measured from its barrier origin) by half or more."""
     for c in range(elem.shape[0]):
         i = elem[c]
         dg = 0.0
         for a in range(3):
-            di = dp0[a] if i == 0 else dt * v[i, a]
-            dj = dt * v[i + 1, a]
+            di = dp0[a] if i == 0 else dt * v[i, a] + shift[a]
+            dj = dt * v[i + 1, a] + shift[a]
             dg += normal[c, a] * ((1.0 - s[c]) * di + s[c] * dj)
         g = gap0[c] - off[c]
         if g + dg <= 0.5 * g:

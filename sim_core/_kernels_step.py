@@ -45,23 +45,6 @@ def fill_loads(f_ext, load, mass, gravity, f_user):
 
 
 @njit(cache=True, error_model="numpy")
-def _shift_closes_gap(elem, s, normal, gap0, off, v, dt, dp0, shift):
-    """Whether advancing every node by dt v + shift (node 0 by dp0) would close some constraint's
-    gap (measured from its barrier origin) by half or more."""
-    for c in range(elem.shape[0]):
-        i = elem[c]
-        dg = 0.0
-        for a in range(3):
-            di = dp0[a] if i == 0 else dt * v[i, a] + shift[a]
-            dj = dt * v[i + 1, a] + shift[a]
-            dg += normal[c, a] * ((1.0 - s[c]) * di + s[c] * dj)
-        g = gap0[c] - off[c]
-        if g + dg <= 0.5 * g:
-            return True
-    return False
-
-
-@njit(cache=True, error_model="numpy")
 def prepare_guess(g_p, g_R, g_v, g_w, s_p, s_R, s_v, s_w, p_target, R_target, static, dt,
                   c_elem, c_s, c_normal, c_gap0, c_off, dp0, shift, work, follow):
     """Initial Newton iterate (see `Simulation._prepare_guess`): the state, node 0 at the gripper
@@ -87,10 +70,12 @@ def prepare_guess(g_p, g_R, g_v, g_w, s_p, s_R, s_v, s_w, p_target, R_target, st
         shift[a] = dp0[a] - dt * s_v[0, a] if follow else 0.0
     shifted = follow and shift[0] * shift[0] + shift[1] * shift[1] + shift[2] * shift[2] > FOLLOW_MIN_M * FOLLOW_MIN_M
     if c_elem.shape[0]:
-        if shifted and _shift_closes_gap(c_elem, c_s, c_normal, c_gap0, c_off, s_v, dt, dp0, shift):
+        if shifted and DK.predictor_closes_gap(c_elem, c_s, c_normal, c_gap0, c_off, s_v, dt, dp0, shift):
             shifted = False
-        if not shifted and DK.predictor_closes_gap(c_elem, c_s, c_normal, c_gap0, c_off, s_v, dt, dp0):
-            return
+        if not shifted:
+            shift[:] = 0.0
+            if DK.predictor_closes_gap(c_elem, c_s, c_normal, c_gap0, c_off, s_v, dt, dp0, shift):
+                return
     for i in range(n):
         for a in range(3):
             work[6 * i + a] = dt * s_v[i, a] + shift[a] if shifted else dt * s_v[i, a]
