@@ -221,9 +221,16 @@ class Service:
         """
         rl = RateLoop(hz, fn, self.stop_event, spin_s=spin_s, wakeable=bool(wake_on))
         self._loops.append(rl)
-        session = self._require_session()
-        for sub in wake_on:
-            self._wakers.append(session.declare_subscriber(sub.key, lambda _sample, wake=rl.wake: wake()))
+        if wake_on:
+            session = self._require_session()
+            for sub in wake_on:
+                self._wakers.append(session.declare_subscriber(sub.key, lambda _sample, wake=rl.wake: wake()))
+
+            def wake_at_stop() -> None:  # a wakeable loop sleeps on its wake event: end that sleep at stop
+                self.stop_event.wait()
+                rl.wake()
+
+            self._start_thread(wake_at_stop, f"{self.name}-wake-at-stop")
         if background:
             self._start_thread(self._guarded(rl.run), f"{self.name}-rate")
         else:

@@ -359,6 +359,50 @@ def test_event_loop_runs_once_per_wake_up_and_stops_promptly(session, sim_id):
         svc.event_loop(Subscriber(session, keys.topic(sim_id, "t", "other"), StepTick, lambda m: None), lambda: None)
 
 
+class _Paced(Service):
+    """A 1 Hz loop woken by t/paced/in (StepTick): counts its ticks."""
+
+    name = "paced"
+
+    def setup(self) -> None:
+        self.ticks = 0
+        self.trigger = self.subscribe("t", "in", StepTick, lambda m: None, qos="realtime", polled=True)
+
+    def _tick(self) -> None:
+        self.poll_inputs()
+        self.ticks += 1
+
+    def loop(self) -> None:
+        self.rate_loop(1.0, self._tick, wake_on=[self.trigger])
+
+
+def test_rate_loop_wake_on_ticks_at_each_input_and_stops_at_once(session, sim_id):
+    ep = free_endpoint()
+    hub = open_session(listen=[ep])
+    try:
+        status = Subscriber(hub, keys.status(sim_id, "paced"), ServiceStatus)
+        svc = _Paced(runtime_args(["--connect", ep, "--sim-id", sim_id]))
+        result: list[int] = []
+        thread = threading.Thread(target=lambda: result.append(svc.run()))
+        thread.start()
+        assert status.wait(lambda m: m.state == "running", timeout=10.0) is not None
+        pub = Publisher(hub, keys.topic(sim_id, "t", "in"), StepTick, qos="control")
+        deadline = time.monotonic() + 5.0
+        # inputs bring the ticks forward (at most one per half period): 3 ticks in ~1 s, not 3 s
+        while svc.ticks < 3 and time.monotonic() < deadline:
+            pub.put(StepTick(step=1))
+            time.sleep(0.05)
+        t_ticks = time.monotonic()
+        assert svc.ticks >= 3 and t_ticks - (deadline - 5.0) < 2.5
+        t0 = time.monotonic()
+        svc.stop()
+        thread.join(5.0)
+        # the 1 Hz loop sleeps on its wake event: stop ends that sleep (not the next deadline)
+        assert not thread.is_alive() and result == [0] and time.monotonic() - t0 < 0.5
+    finally:
+        hub.close()
+
+
 # --- Service lifecycle in a thread ---------------------------------------------------------------
 class _Forces(Service):
     """Publishes forces/haptic_force (HapticForce) at 100 Hz; subscribes viewer/control (SimControl)."""
