@@ -65,27 +65,20 @@ class RateLoop:
     def _sleep_until(self, deadline: float) -> bool | None:
         """Sleep then spin until ``deadline``; False if stop was requested, None if woken
         (`wake`) at least half a period after the last tick."""
+        remaining = deadline - time.perf_counter()
         if not self.wakeable:
-            remaining = deadline - time.perf_counter()
             if remaining > self.spin_s and self.stop_event.wait(remaining - self.spin_s):
                 return False
-            while time.perf_counter() < deadline:
-                pass
-            return not self.stop_event.is_set()
-        while True:
-            remaining = deadline - time.perf_counter()
-            if remaining <= self.spin_s:
-                break
-            if self._wake.wait(remaining - self.spin_s):
+        else:
+            while remaining > self.spin_s and self._wake.wait(remaining - self.spin_s):
                 self._wake.clear()
                 if self.stop_event.is_set():
                     return False
                 if time.perf_counter() - self.tick_time >= 0.5 * self.period_s:
                     return None
-                continue  # too soon after the last tick: keep to the deadline
-            break
-        if self.stop_event.is_set():
-            return False
+                remaining = deadline - time.perf_counter()  # too soon after the last tick: keep to the deadline
+            if self.stop_event.is_set():
+                return False
         while time.perf_counter() < deadline:
             pass
         return not self.stop_event.is_set()

@@ -121,8 +121,7 @@ class PhysicsService(Service):
         poses = self.subscribe("kinematics", "gripper_pose", GripperPose, self._on_pose, qos="realtime",
                                polled=self.clock == "realtime")
         if self.clock == "realtime":  # a pose's arrival ends the wait for the next step (EARLY_STEP)
-            assert self.session is not None
-            self._wakers.append(self.session.declare_subscriber(poses.key, lambda _sample: self._wake.set()))
+            self.on_arrival(poses, self._wake.set)
         self.subscribe("viewer", "control", SimControl, self._on_control)
         self._state_every = max(1, round(1.0 / (self.state_rate_hz * self.dt)))
 
@@ -350,14 +349,15 @@ class PhysicsService(Service):
         now, k = time.perf_counter(), int(self.sim.step_index) if hasattr(self, "sim") else 0
         last_t, last_k = self._rate_mark
         self._rate_mark = (now, k)
+        sched, _, sched_value = self._priority.partition(":")  # "fifo:10", "nice:-5" or "normal"
         return {
             "step_rate_hz": max(0, k - last_k) / max(now - last_t, 1e-9),
             "step_ms_median": median * 1e3 if times else 0.0,
             "step_ms_p99": times[int(0.99 * (len(times) - 1))] * 1e3 if times else 0.0,
             "real_time_factor": float(self._rtf),
             # the stepping thread's scheduling (stepping_priority): SCHED_FIFO priority, nice value
-            "sched_fifo_priority": float(self._priority.split(":")[1]) if self._priority.startswith("fifo") else 0.0,
-            "nice": float(self._priority.split(":")[1]) if self._priority.startswith("nice") else 0.0,
+            "sched_fifo_priority": float(sched_value) if sched == "fifo" else 0.0,
+            "nice": float(sched_value) if sched == "nice" else 0.0,
             "contacts": float(getattr(self, "_last_contacts", 0)),
             "sim_time": float(self.sim.time) if hasattr(self, "sim") else 0.0,
             "step": float(self.sim.step_index) if hasattr(self, "sim") else 0.0,

@@ -112,7 +112,7 @@ class Service:
         self._publishers: list[Publisher[Any]] = []
         self._subscribers: list[Subscriber[Any]] = []
         self._loops: list[RateLoop] = []
-        self._wakers: list[zenoh.Subscriber[Any]] = []  # payload-free subscriptions of rate_loop(wake_on=)
+        self._wakers: list[zenoh.Subscriber[Any]] = []  # payload-free subscriptions of on_arrival
         self._threads: list[threading.Thread] = []
         self._watchdog: threading.Timer | None = None
         self._token: zenoh.LivelinessToken | None = None
@@ -210,9 +210,8 @@ class Service:
 
         ``wake_on``: subscribers whose samples bring the next tick forward (`RateLoop.wake`, at
         most one tick per half period): the loop then works on an input as it arrives instead of
-        half a period later on average. Each gets a second, payload-free Zenoh subscription on
-        its key whose callback only wakes the loop; the samples themselves are still taken
-        (polled) by ``fn``.
+        half a period later on average (`on_arrival`: the samples themselves are still taken,
+        polled, by ``fn``).
 
         Blocks the caller unless ``background`` (then a thread runs it and `run` joins it).
 
@@ -222,9 +221,8 @@ class Service:
         rl = RateLoop(hz, fn, self.stop_event, spin_s=spin_s, wakeable=bool(wake_on))
         self._loops.append(rl)
         if wake_on:
-            session = self._require_session()
             for sub in wake_on:
-                self._wakers.append(session.declare_subscriber(sub.key, lambda _sample, wake=rl.wake: wake()))
+                self.on_arrival(sub, rl.wake)
 
             def wake_at_stop() -> None:  # a wakeable loop sleeps on its wake event: end that sleep at stop
                 self.stop_event.wait()
@@ -236,6 +234,17 @@ class Service:
         else:
             rl.run()
         return rl
+
+    def on_arrival(self, sub: Subscriber[Any], fn: Callable[[], None]) -> None:
+        """Call ``fn()`` on a Zenoh thread whenever a sample arrives on ``sub``'s key, through a
+        second, payload-free subscription (nothing decoded; the samples themselves are still taken
+        by ``sub``): a loop sleeping until its next tick can be woken by its input. Undeclared at
+        shutdown.
+
+        Raises:
+            RuntimeError: called before the session is open.
+        """
+        self._wakers.append(self._require_session().declare_subscriber(sub.key, lambda _sample: fn()))
 
     def event_loop(self, trigger: Subscriber[Any], fn: Callable[[], bool | None]) -> None:
         """Run ``fn`` once for every wake-up by the polled subscriber ``trigger`` until stop (or

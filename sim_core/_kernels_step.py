@@ -1,7 +1,8 @@
 """Compiled glue of `Simulation`'s step: the small per-step array operations around the Newton
 solve and the detection, fused so that a step does not pay a NumPy call (a few microseconds
 each) for every one of them. Each kernel does, in the same order, the same floating-point
-operations as the NumPy code it replaces, so results are bit-for-bit those of that code.
+operations as the NumPy code it replaces, so results are bit-for-bit those of that code; the one
+addition is `prepare_guess`'s rigid shift (``follow``, `Simulation.guess_follows_gripper`).
 
 Kept apart from the large kernel modules so that editing it does not invalidate their cache.
 """

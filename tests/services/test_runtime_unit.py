@@ -310,6 +310,15 @@ def test_blocking_poll_waits_for_a_sample_and_returns_when_closed_from_another_t
     assert not waiter.is_alive() and taken == [1, 0]
 
 
+def _run_in_thread(svc: Service) -> tuple[threading.Thread, list[int]]:
+    """Start ``svc.run()`` in a thread; its exit code lands in the returned list. Service.run
+    freezes the garbage collector's objects of this (test) process: callers unfreeze them."""
+    result: list[int] = []
+    thread = threading.Thread(target=lambda: result.append(svc.run()))
+    thread.start()
+    return thread, result
+
+
 class _Echo(Service):
     """Woken by t/echo/in (StepTick): answers each wake-up on echo/out with the newest step seen."""
 
@@ -339,9 +348,7 @@ def test_event_loop_runs_once_per_wake_up_and_stops_promptly(session, sim_id):
         status = Subscriber(hub, keys.status(sim_id, "echo"), ServiceStatus)
         out = Subscriber(hub, keys.topic(sim_id, "echo", "out"), StepTick)
         svc = _Echo(runtime_args(["--connect", ep, "--sim-id", sim_id]))
-        result: list[int] = []
-        thread = threading.Thread(target=lambda: result.append(svc.run()))
-        thread.start()
+        thread, result = _run_in_thread(svc)
         assert status.wait(lambda m: m.state == "running", timeout=10.0) is not None
         pub = Publisher(hub, keys.topic(sim_id, "t", "in"), StepTick, qos="control")
         for k in range(1, 6):  # one at a time: each is answered before the next is sent
@@ -354,6 +361,7 @@ def test_event_loop_runs_once_per_wake_up_and_stops_promptly(session, sim_id):
         thread.join(5.0)
         assert not thread.is_alive() and result == [0] and time.monotonic() - t0 < 2.0
     finally:
+        gc.unfreeze()
         hub.close()
     with pytest.raises(ValueError, match="polled subscriber"):
         svc.event_loop(Subscriber(session, keys.topic(sim_id, "t", "other"), StepTick, lambda m: None), lambda: None)
@@ -382,9 +390,7 @@ def test_rate_loop_wake_on_ticks_at_each_input_and_stops_at_once(session, sim_id
     try:
         status = Subscriber(hub, keys.status(sim_id, "paced"), ServiceStatus)
         svc = _Paced(runtime_args(["--connect", ep, "--sim-id", sim_id]))
-        result: list[int] = []
-        thread = threading.Thread(target=lambda: result.append(svc.run()))
-        thread.start()
+        thread, result = _run_in_thread(svc)
         assert status.wait(lambda m: m.state == "running", timeout=10.0) is not None
         pub = Publisher(hub, keys.topic(sim_id, "t", "in"), StepTick, qos="control")
         deadline = time.monotonic() + 5.0
@@ -400,6 +406,7 @@ def test_rate_loop_wake_on_ticks_at_each_input_and_stops_at_once(session, sim_id
         # the 1 Hz loop sleeps on its wake event: stop ends that sleep (not the next deadline)
         assert not thread.is_alive() and result == [0] and time.monotonic() - t0 < 0.5
     finally:
+        gc.unfreeze()
         hub.close()
 
 
@@ -435,9 +442,8 @@ def test_service_publishes_status_and_stops_on_command(session, sim_id):
         status = Subscriber(hub, keys.status(sim_id, "forces"), ServiceStatus)
         forces = Subscriber(hub, keys.topic(sim_id, "forces", "haptic_force"), HapticForce)
         svc = _Forces(runtime_args(["--connect", ep, "--sim-id", sim_id, "--clock", "lockstep"]))
-        result: list[int] = []
-        thread = threading.Thread(target=lambda: result.append(svc.run()))
-        thread.start()
+        gc.unfreeze()  # nothing frozen before this service runs: the freeze below is its own
+        thread, result = _run_in_thread(svc)
         running = status.wait(lambda m: m.state == "running" and m.rate_hz > 0, timeout=5.0)
         assert running is not None and running.rate_hz == pytest.approx(100.0, rel=0.2)
         assert forces.wait(timeout=2.0) is not None
