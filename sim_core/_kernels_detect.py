@@ -22,13 +22,14 @@ from numba import njit
 from sim_core.contact import _tangent_basis
 
 __all__ = ["capsule_rows", "behind_inlet", "skin_update", "skin_store", "select_rows", "neighbour_probes",
-           "unique_probe_rows", "expand_probe_rows", "neighbour_planes", "plane_gaps", "append_planes", "predictor_closes_gap", "accumulate_slots",
+           "plan_row_queries", "store_row_answers", "unique_probe_rows", "expand_probe_rows", "neighbour_planes", "plane_gaps", "append_planes", "predictor_closes_gap", "accumulate_slots",
            "active_contacts", "step_motion"]
 
 
 @njit(cache=True, error_model="numpy")
 def capsule_rows(p, elems, m, a, b, row_e, row_sa, row_slot):
-    """Fill the R = 2 k m + 1 detection rows of elements ``elems`` (capsule ends a, b)."""
+    """Fill the R = 2 k m + 1 detection rows of elements ``elems`` (capsule ends a, b; a
+    sub-capsule ends exactly where the next one of the chain starts)."""
     k = elems.shape[0]
     n_slots = (p.shape[0] - 1) * m
     km = k * m
@@ -37,10 +38,14 @@ def capsule_rows(p, elems, m, a, b, row_e, row_sa, row_slot):
         e = elems[ii]
         for j in range(m):
             sa = j / m
+            sb = (j + 1) / m
             for c in range(3):
                 d = p[e + 1, c] - p[e, c]
                 a[r, c] = p[e, c] + sa * d
-                b[r, c] = a[r, c] + d / m
+                # the next sub-capsule's start, bit for bit (its element's next node at the end):
+                # the capsule query takes a chain's shared end sample once, and a boundary point
+                # answered from it is the same whichever of the two capsules was queried
+                b[r, c] = p[e, c] + sb * d if j + 1 < m else p[e + 1, c]
                 a[km + r, c] = a[r, c]
                 b[km + r, c] = a[r, c]
             row_e[r] = e
@@ -95,6 +100,87 @@ def skin_update(p, p_last, row_e, clear, acc, behind, behind_last, threshold, ne
             idx[k] = r
             k += 1
     return idx
+
+
+@njit(cache=True, error_model="numpy")
+def plan_row_queries(idx, behind, km, derive):
+    """Split the rows ``idx`` (ascending) to answer into the wall's and the introducer's queries.
+
+    Returns (ahead, back, derived, source): ``ahead`` the rows the vessel answers, ``back`` those
+    behind the inlet (the introducer answers them), and, with ``derive``, the boundary-point rows
+    (km + j) that the vessel's query of their own sub-capsule (row j, also in ``ahead``) answers
+    from its first sample (`Vessel.query_capsules` with ``start``): ``derived`` those point rows,
+    ``source`` the position of their sub-capsule in ``ahead``. The point at a sub-capsule's start
+    is the sample its capsule query takes first, so querying it again cost a fifth of the
+    detection. A point row whose sub-capsule is not queried now, or either of them behind the
+    inlet, is queried itself.
+    """
+    n = idx.shape[0]
+    pos = np.full(km, -1, np.int64)  # position in `ahead` of each queried sub-capsule
+    is_derived = np.zeros(n, np.bool_)
+    n_back = 0
+    n_ahead = 0
+    n_der = 0
+    for k in range(n):
+        r = idx[k]
+        if behind[r]:
+            n_back += 1
+            continue
+        if derive and km <= r < 2 * km and pos[r - km] >= 0:
+            is_derived[k] = True
+            n_der += 1
+            continue
+        if r < km:
+            pos[r] = n_ahead
+        n_ahead += 1
+    ahead = np.empty(n_ahead, np.int64)
+    back = np.empty(n_back, np.int64)
+    derived = np.empty(n_der, np.int64)
+    source = np.empty(n_der, np.int64)
+    ia = 0
+    ib = 0
+    idr = 0
+    for k in range(n):
+        r = idx[k]
+        if behind[r]:
+            back[ib] = r
+            ib += 1
+        elif is_derived[k]:
+            derived[idr] = r
+            source[idr] = pos[r - km]
+            idr += 1
+        else:
+            ahead[ia] = r
+            ia += 1
+    return ahead, back, derived, source
+
+
+@njit(cache=True, error_model="numpy")
+def store_row_answers(rows, q_clear, q_t, q_point, q_normal, derived, source, s_sd, s_closest, s_normal,
+                      radius, clear, t, point, normal, acc):
+    """Write the answers of the queried ``rows`` and of the ``derived`` point rows (their
+    sub-capsule's start sample ``s_*`` at position ``source``: clearance = signed distance - radius,
+    t = 0) into the row arrays; their motion bound ``acc`` restarts (a zero-size ``acc``: none)."""
+    keep = acc.shape[0] == clear.shape[0]
+    for k in range(rows.shape[0]):
+        r = rows[k]
+        clear[r] = q_clear[k]
+        t[r] = q_t[k]
+        for c in range(3):
+            point[r, c] = q_point[k, c]
+            normal[r, c] = q_normal[k, c]
+        if keep:
+            acc[r] = 0.0
+    for k in range(derived.shape[0]):
+        r = derived[k]
+        j = source[k]
+        clear[r] = s_sd[j] - radius
+        t[r] = 0.0
+        for c in range(3):
+            point[r, c] = s_closest[j, c]
+            normal[r, c] = s_normal[j, c]
+        if keep:
+            acc[r] = 0.0
 
 
 @njit(cache=True, error_model="numpy")

@@ -504,13 +504,19 @@ def _next_t(T, F, D, n, sx, sy, sz, L2, best):
 @njit(cache=True, nogil=True)
 def query_capsules(a_W, b_W, radius, R, t, tri, plane, nfeat, rim, open_c, open_n, origin, h, ncell,
                    nb, block_of, cell_start, cand, cand_d, pad, max_step, refine_below, clearance, tpar,
-                   point, normal):
+                   point, normal, start_sd, start_closest, start_normal):
     """Capsule queries: minimum over each segment of signed distance minus radius.
 
     The segment is sampled every ``max_step`` metres (at least both ends, at most 12 samples),
     then up to six more samples go where the slopes (normal · segment) bracket a local minimum
     (see ``_next_t``), unless the capsule provably stays ``refine_below`` m clear. A segment starting where the previous one ended reuses that
     end sample (within 1e-12 m: catheter chains and sub-divided elements cost one sample less).
+
+    When ``start_sd`` has a row per capsule, it and ``start_closest`` / ``start_normal`` receive each
+    capsule's first sample: the signed distance, closest point and normal at its start point a, as
+    the degenerate capsule (a, a) would get them (an upper bound, as there, where the point
+    provably lies farther than ``refine_below`` + radius + half the sample spacing from the wall).
+    A caller that also needs the capsule's start as a point row takes it from there.
     """
     out = np.empty(7)
     prev = np.empty(7)
@@ -519,6 +525,7 @@ def query_capsules(a_W, b_W, radius, R, t, tri, plane, nfeat, rim, open_c, open_
     D = np.empty((16, 6))
     inv_h = 1.0 / h
     pbx = pby = pbz = np.nan
+    want_start = start_sd.shape[0] == a_W.shape[0]
     for i in range(a_W.shape[0]):
         ax, ay, az = _to_mesh(a_W, R, t, i)
         bx, by, bz = _to_mesh(b_W, R, t, i)
@@ -534,6 +541,9 @@ def query_capsules(a_W, b_W, radius, R, t, tri, plane, nfeat, rim, open_c, open_
             tt = j / (ns - 1) if ns > 1 else 0.0
             if j == 0 and abs(ax - pbx) + abs(ay - pby) + abs(az - pbz) < 1e-12:
                 out[:] = prev[:]
+            elif j == ns - 1 and ns > 1:  # the end sample at b itself (shared with a chain's next start)
+                _query_one(bx, by, bz, tri, plane, nfeat, rim, open_c, open_n, origin, inv_h, h, ncell, nb,
+                           block_of, cell_start, cand, cand_d, pad, out, tau)
             else:
                 _query_one(ax + tt * sx, ay + tt * sy, az + tt * sz, tri, plane, nfeat, rim, open_c,
                            open_n, origin, inv_h, h, ncell, nb, block_of, cell_start, cand, cand_d, pad,
@@ -565,6 +575,12 @@ def query_capsules(a_W, b_W, radius, R, t, tri, plane, nfeat, rim, open_c, open_
         tpar[i] = T[jb]
         point[i, 0], point[i, 1], point[i, 2] = _to_world(R, t, D[jb, 0], D[jb, 1], D[jb, 2], True)
         normal[i, 0], normal[i, 1], normal[i, 2] = _to_world(R, t, D[jb, 3], D[jb, 4], D[jb, 5], False)
+        if want_start:  # the sample at t = 0 sorts first (refinements lie strictly inside)
+            start_sd[i] = F[0]
+            start_closest[i, 0], start_closest[i, 1], start_closest[i, 2] = _to_world(
+                R, t, D[0, 0], D[0, 1], D[0, 2], True)
+            start_normal[i, 0], start_normal[i, 1], start_normal[i, 2] = _to_world(
+                R, t, D[0, 3], D[0, 4], D[0, 5], False)
 
 
 @njit(cache=True, parallel=True)

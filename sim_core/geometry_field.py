@@ -19,6 +19,8 @@ from sim_core import _kernels_geometry as K
 
 #: triangles (nearest centroids) among which a far cell's / block's sign is taken
 FAR_SIGN_CANDIDATES = 16
+#: no start samples wanted (`ProximityField.query_capsules`)
+_NONE_1, _NONE_3 = np.zeros(0), np.zeros((0, 3))
 
 Progress = Callable[[str], None]
 
@@ -161,12 +163,14 @@ class ProximityField:
 
     def query_capsules(self, a_W: np.ndarray, b_W: np.ndarray, radius: np.ndarray,
                        R_WM: np.ndarray, p_WM: np.ndarray, clearance: np.ndarray, t: np.ndarray,
-                       point: np.ndarray, normal: np.ndarray) -> None:
-        """Fill the capsule outputs for segments ``a_W`` -> ``b_W`` (n,3) m of radius (n,) m."""
+                       point: np.ndarray, normal: np.ndarray, start_sd: np.ndarray = _NONE_1,
+                       start_closest: np.ndarray = _NONE_3, start_normal: np.ndarray = _NONE_3) -> None:
+        """Fill the capsule outputs for segments ``a_W`` -> ``b_W`` (n,3) m of radius (n,) m; with
+        ``start_*`` of n rows also each capsule's sample at its start point (see the kernel)."""
         K.query_capsules(a_W, b_W, radius, R_WM, p_WM, self.tri, self.plane, self.nfeat, self.rim,
                          self.open_c, self.open_n, self.origin, self.h, self.ncell, self.nb,
                          self.block_of, self.cell_start, self.cand, self.cand_d, self.pad, self.capsule_step,
-                         self.refine_below, clearance, t, point, normal)
+                         self.refine_below, clearance, t, point, normal, start_sd, start_closest, start_normal)
 
     def stats(self) -> dict[str, float]:
         """Sizes for reports: triangles, active blocks, mean/max candidates per active cell."""

@@ -20,7 +20,7 @@ from sim_core import _kernels_detect as DK
 from sim_core import _kernels_step as SK
 from sim_core.beam import BeamModel, BeamState, rest_configuration
 from sim_core.contact import ContactSet
-from sim_core.vessel import vessel_from_scene
+from sim_core.vessel import PointQuery, Vessel, vessel_from_scene
 from sim_core.integrator import Workspace, solve_newton
 from sim_core.params import CatheterParams
 
@@ -56,6 +56,7 @@ PENETRATION_RETRY_M = 1.0e-5
 MAX_PLANE_RETRIES = 3
 #: the empty constraint set (zero-size arrays: nothing can be written into it)
 _NO_CONSTRAINTS = ContactSet()
+_NO_ROWS, _NO_ACC, _NO_3 = np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3))  # 'none' for the row kernels
 _NO_PLANES = (np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64))
 
 
@@ -259,6 +260,8 @@ class Simulation:
 
         use_sheath = introducer if introducer is not None else not isinstance(vessel, AnalyticTube)
         self._smooth_wall = isinstance(vessel, AnalyticTube)
+        # the mesh vessel reports each capsule's start sample (`Vessel.query_capsules` start)
+        self._capsule_starts = isinstance(vessel, Vessel)
         self._introducer = self._make_introducer() if (vessel is not None and use_sheath) else None
         self.reset()
 
@@ -627,24 +630,33 @@ class Simulation:
         DK.behind_inlet(a, b, self._inlet_p, self._inlet_d, 2.0 * self.model.radius, out)
         return out
 
-    def _query(self, a: np.ndarray, b: np.ndarray, behind: np.ndarray | None = None) -> Any:
-        """Capsule query: the vessel past the inlet, the introducer sheath behind it (and up to two
-        radii past it, where a mesh's open end is ill-defined); ``behind``: `_behind_inlet` of the
-        capsules, if already known."""
-        if self._introducer is None:
-            return self.vessel.query_capsules(a, b, self.model.radius)
-        behind = self._behind_inlet(a, b) if behind is None else behind
-        if not behind.any():
-            return self.vessel.query_capsules(a, b, self.model.radius)
-        out = self._introducer.query_capsules(a, b, self.model.radius)
-        if behind.all():
-            return out
-        ahead = ~behind
-        qv = self.vessel.query_capsules(np.ascontiguousarray(a[ahead]), np.ascontiguousarray(b[ahead]),
-                                        self.model.radius)
-        for name in ("clearance", "t", "point", "normal"):
-            getattr(out, name)[ahead] = np.asarray(getattr(qv, name))
-        return out
+    def _answer_rows(self, a: np.ndarray, b: np.ndarray, rows: np.ndarray, behind: np.ndarray, km: int,
+                     clear: np.ndarray, t: np.ndarray, point: np.ndarray, normal: np.ndarray,
+                     acc: np.ndarray) -> None:
+        """Query the capsules ``rows`` of (a, b) and write their answers into the row arrays (and
+        restart their motion bound ``acc``, if it has a row each). Rows behind the inlet (and up
+        to two radii past it, where a mesh's open end is ill-defined: ``behind``) ask the
+        introducer sheath, the others the vessel; with ``km`` > 0 (detection rows, see _kernels_detect) a
+        boundary point km + j whose sub-capsule j is asked too is answered from that capsule
+        query's first sample, which is the same point (`Vessel.query_capsules` ``start``)."""
+        ahead, back, derived, source = DK.plan_row_queries(rows, behind, km, km > 0 and self._capsule_starts)
+        r = self.model.radius
+        if back.size:
+            qb = self._introducer.query_capsules(a[back], b[back], r)
+            DK.store_row_answers(back, np.asarray(qb.clearance, float), np.asarray(qb.t, float),
+                                 np.asarray(qb.point, float), np.asarray(qb.normal, float), _NO_ROWS, _NO_ROWS,
+                                 _NO_ACC, _NO_3, _NO_3, r, clear, t, point, normal, acc)
+        if ahead.size:
+            if derived.size:
+                start = PointQuery.empty(ahead.size)
+                qa = self.vessel.query_capsules(a[ahead], b[ahead], r, start=start)
+                sd, closest, s_normal = start.signed_distance, start.closest, start.normal
+            else:
+                qa = self.vessel.query_capsules(a[ahead], b[ahead], r)
+                sd, closest, s_normal = _NO_ACC, _NO_3, _NO_3
+            DK.store_row_answers(ahead, np.asarray(qa.clearance, float), np.asarray(qa.t, float),
+                                 np.asarray(qa.point, float), np.asarray(qa.normal, float), derived, source,
+                                 sd, closest, s_normal, r, clear, t, point, normal, acc)
 
     def _constraint_distance(self) -> float:
         """Rows closer than this become constraints: the scene's contact distance, but no more than
@@ -663,16 +675,18 @@ class Simulation:
         SKIN_MARGIN_M cannot be a constraint: it keeps its cached answer and is not queried. The
         constraint set is exactly the one a full query gives. Only for a fixed set of rows
         (`full`: every element tested, as with an introducer); otherwise every row is queried.
+        Either way a boundary point is answered by its sub-capsule's query when both are asked
+        (`_answer_rows`).
         """
+        n, km = a.shape[0], (a.shape[0] - 1) // 2
+        behind = self._behind_inlet(a, b) if self._introducer is not None else np.zeros(n, np.bool_)
         if not full:
-            q = self._query(a, b)
-            return (np.asarray(q.clearance, float), np.asarray(q.t, float), np.asarray(q.point, float),
-                    np.asarray(q.normal, float))
+            clear, t, point, normal = np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 3))
+            self._answer_rows(a, b, np.arange(n, dtype=np.int64), behind, km, clear, t, point, normal, _NO_ACC)
+            return clear, t, point, normal
         p = self.state.p
-        behind = self._behind_inlet(a, b)
         sk = self._skin
-        if sk is None or sk["clear"].shape[0] != a.shape[0]:
-            n = a.shape[0]
+        if sk is None or sk["clear"].shape[0] != n:
             sk = self._skin = {"clear": np.full(n, -np.inf), "t": np.zeros(n), "point": np.zeros((n, 3)),
                                "normal": np.zeros((n, 3)), "acc": np.zeros(n), "p": p.copy(),
                                "behind": behind.copy(), "need": np.zeros(n, np.bool_)}
@@ -680,10 +694,7 @@ class Simulation:
                              self._constraint_distance() + SKIN_MARGIN_M, sk["need"])
         self.stats.queried = int(idx.size)
         if idx.size:
-            q = self._query(np.ascontiguousarray(a[idx]), np.ascontiguousarray(b[idx]), behind[idx])
-            DK.skin_store(idx, np.asarray(q.clearance, float), np.asarray(q.t, float),
-                          np.asarray(q.point, float), np.asarray(q.normal, float),
-                          sk["clear"], sk["t"], sk["point"], sk["normal"], sk["acc"])
+            self._answer_rows(a, b, idx, behind, km, sk["clear"], sk["t"], sk["point"], sk["normal"], sk["acc"])
         # skipped rows report their cached clearance (> the contact distance; exact for the rest)
         return sk["clear"], sk["t"], sk["point"], sk["normal"]
 

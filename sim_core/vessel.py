@@ -299,10 +299,14 @@ class Vessel:
         return out
 
     def query_capsules(self, a_W: np.ndarray, b_W: np.ndarray, radius: float | np.ndarray,
-                       out: CapsuleQuery | None = None) -> CapsuleQuery:
+                       out: CapsuleQuery | None = None, start: PointQuery | None = None) -> CapsuleQuery:
         """Clearance (m) of capsules a_W -> b_W (n,3) m of ``radius`` (m, scalar or (n,)) to the wall.
 
         clearance = min over the segment of signed_distance - radius; ``t`` is where it is reached.
+        ``start`` (n rows): also filled with the signed distance, closest point and normal at each
+        capsule's start point, as the capsule query sampled it (what the point capsule (a, a) of
+        the same radius gives; like it, an upper bound where the point is provably farther than
+        the field's ``capsule_refine_below_m`` + radius from the wall), at no extra query.
         """
         a, b = _points(a_W), _points(b_W)
         if np.ndim(radius) == 0:
@@ -310,8 +314,11 @@ class Vessel:
         else:
             r = np.ascontiguousarray(np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(a),)))
         out = out or CapsuleQuery.empty(len(a))
-        self.field.query_capsules(a, b, r, self.R_WM, self.p_WM,
-                                  out.clearance, out.t, out.point, out.normal)
+        if start is None:
+            self.field.query_capsules(a, b, r, self.R_WM, self.p_WM, out.clearance, out.t, out.point, out.normal)
+        else:
+            self.field.query_capsules(a, b, r, self.R_WM, self.p_WM, out.clearance, out.t, out.point, out.normal,
+                                      start.signed_distance, start.closest, start.normal)
         return out
 
 
