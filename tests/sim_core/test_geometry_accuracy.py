@@ -219,3 +219,57 @@ def test_point_capsule_is_a_point_query() -> None:
     np.testing.assert_array_equal(c.point[1::2], pts.closest)
     np.testing.assert_array_equal(c.normal[1::2], pts.normal)
     assert np.all(c.t[1::2] == 0.0)
+
+
+def test_capsule_start_samples_are_the_point_rows() -> None:
+    """`query_capsules(start=)` reports each capsule's sample at its start point: within the band it
+    is bit for bit what the point capsule (a, a) gives, for a chain (whose starts are the previous
+    segments' end samples) and for capsules queried one at a time alike."""
+    from sim_core.vessel import PointQuery
+
+    v = vessel("curved")
+    c = v.metadata.branches[0]
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(c.points, axis=0), axis=1))])
+    si = np.linspace(0.0, 0.15, 301)
+    nodes = np.stack([np.interp(si, s, c.points[:, k]) for k in range(3)], axis=1)
+    nodes[:, 2] += np.linspace(0.0, 1.6e-3, len(si))  # from the centreline towards the wall
+    a, b = nodes[:-1], nodes[1:]
+    start = PointQuery.empty(len(a))
+    chain = v.query_capsules(a, b, 1e-3, start=start)
+    points = v.query_capsules(a, a, 1e-3)
+    near = points.clearance < 1e-3
+    assert near.sum() > 100 and (~near).sum() > 0  # the chain runs in and out of the band
+    np.testing.assert_array_equal(start.signed_distance[near] - 1e-3, points.clearance[near])
+    np.testing.assert_array_equal(start.closest[near], points.point[near])
+    np.testing.assert_array_equal(start.normal[near], points.normal[near])
+    # the queried clearances are unchanged by asking for the starts
+    np.testing.assert_array_equal(chain.clearance, v.query_capsules(a, b, 1e-3).clearance)
+    for i in range(0, len(a), 37):  # a capsule alone samples its start itself: the same bits
+        one = PointQuery.empty(1)
+        v.query_capsules(a[i:i + 1], b[i:i + 1], 1e-3, start=one)
+        if near[i]:
+            assert one.signed_distance[0] == start.signed_distance[i]
+
+
+def test_derived_boundary_points_equal_queried_ones() -> None:
+    """The simulation answers a boundary-point row from its sub-capsule's start sample: the
+    detection rows come out the same as with every point queried, within the band bit for bit."""
+    from sim_core import Simulation
+    from sim_core import _kernels_detect as DK
+
+    sim = Simulation.from_scene(None)
+    sim.set_auto_insertion(0.05)
+    sim.step(1500)  # 75 mm in: the catheter lies on the wall past the first bend
+    m, p = sim.subdivisions, sim.state.p
+    elems = np.arange(sim.model.n - 1, dtype=np.int64)
+    n = 2 * elems.size * m + 1
+    a, b = np.empty((n, 3)), np.empty((n, 3))
+    row_e, row_sa, row_slot = np.empty(n, np.int64), np.empty(n), np.empty(n, np.int64)
+    DK.capsule_rows(p, elems, m, a, b, row_e, row_sa, row_slot)
+    derived = sim._query_rows(a, b, row_e, full=False)
+    sim._capsule_starts = False
+    queried = sim._query_rows(a, b, row_e, full=False)
+    near = queried[0] < 1e-3
+    assert near[elems.size * m:].sum() > 20  # boundary points in the band
+    for x, y in zip(derived, queried):
+        np.testing.assert_array_equal(x[near], y[near])
