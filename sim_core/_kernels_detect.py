@@ -19,10 +19,12 @@ import math
 import numpy as np
 from numba import njit
 
+from sim_core._kernels_geometry import query_capsules, query_points
+from sim_core.analytic_vessels import _sheath_capsules
 from sim_core.contact import _tangent_basis
 
 __all__ = ["capsule_rows", "behind_inlet", "skin_update", "skin_store", "select_rows", "neighbour_probes",
-           "plan_row_queries", "store_row_answers", "unique_probe_rows", "expand_probe_rows", "neighbour_planes", "plane_gaps", "append_planes", "predictor_closes_gap", "accumulate_slots",
+           "plan_row_queries", "store_row_answers", "answer_mesh_rows", "mesh_neighbour_planes", "unique_probe_rows", "expand_probe_rows", "neighbour_planes", "plane_gaps", "append_planes", "predictor_closes_gap", "accumulate_slots",
            "active_contacts", "step_motion"]
 
 
@@ -181,6 +183,46 @@ def store_row_answers(rows, q_clear, q_t, q_point, q_normal, derived, source, s_
             normal[r, c] = s_normal[j, c]
         if keep:
             acc[r] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _gather(x, rows):
+    out = np.empty((rows.shape[0], 3))
+    for k in range(rows.shape[0]):
+        for c in range(3):
+            out[k, c] = x[rows[k], c]
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def answer_mesh_rows(a, b, rows, behind, km, derive, sh_start, sh_d, sh_length, sh_radius, radius,
+                     R, t, tri, plane, nfeat, rim, open_c, open_n, origin, h, ncell, nbk, block_of, cell_start,
+                     cand, cand_d, pad, max_step, refine_below, clear, t_out, point, normal, acc):
+    """`Simulation._answer_rows` for a mesh vessel (its proximity field's arrays and pose R, t)
+    and a straight introducer sheath (start, direction, length, lumen radius), in one call: the
+    same queries and answers as through `StraightSheath.query_capsules` and
+    `Vessel.query_capsules` (with ``start`` when ``derive``), without their Python wrappers."""
+    ahead, back, derived, source = plan_row_queries(rows, behind, km, derive)
+    none_i = np.empty(0, np.int64)
+    none_1 = np.empty(0)
+    none_3 = np.empty((0, 3))
+    nq = back.shape[0]
+    if nq:
+        qc, qt, qp, qn = np.empty(nq), np.empty(nq), np.empty((nq, 3)), np.empty((nq, 3))
+        _sheath_capsules(_gather(a, back), _gather(b, back), sh_start, sh_d, sh_length, sh_radius, radius,
+                         qc, qt, qp, qn)
+        store_row_answers(back, qc, qt, qp, qn, none_i, none_i, none_1, none_3, none_3, radius,
+                          clear, t_out, point, normal, acc)
+    nq = ahead.shape[0]
+    if nq:
+        qc, qt, qp, qn = np.empty(nq), np.empty(nq), np.empty((nq, 3)), np.empty((nq, 3))
+        ns = nq if derived.shape[0] else 0
+        s_sd, s_cl, s_n = np.empty(ns), np.empty((ns, 3)), np.empty((ns, 3))
+        query_capsules(_gather(a, ahead), _gather(b, ahead), np.full(nq, radius), R, t, tri, plane, nfeat, rim,
+                       open_c, open_n, origin, h, ncell, nbk, block_of, cell_start, cand, cand_d, pad, max_step,
+                       refine_below, qc, qt, qp, qn, s_sd, s_cl, s_n)
+        store_row_answers(ahead, qc, qt, qp, qn, derived, source, s_sd, s_cl, s_n, radius,
+                          clear, t_out, point, normal, acc)
 
 
 @njit(cache=True, error_model="numpy")
@@ -546,3 +588,22 @@ def active_contacts(elem, s, point, normal, t1, t2, force):
             tot[i, a] = fn[i] * normal[c, a] + ft[i, a]
         i += 1
     return node, seg, sp, pt, nrm, tot, fn, ft
+
+
+@njit(cache=True, error_model="numpy")
+def mesh_neighbour_planes(p, elem, s, normal, gap, sub, max_gap, probe, p_in, d, behind_limit, use_inlet,
+                          cos_same, max_plane_gap, radius, R, t, tri, plane, nfeat, rim, open_c, open_n, origin,
+                          h, ncell, nbk, block_of, cell_start, cand, cand_d, pad):
+    """`Simulation._neighbour_planes` for a mesh vessel in one call: `neighbour_probes`, each distinct
+    probe queried once (`unique_probe_rows`, the field's point query), `expand_probe_rows` and
+    `neighbour_planes`, as the Python glue chains them. Returns (elem, s, point, normal, sub)."""
+    near, probes = neighbour_probes(p, elem, s, normal, gap, max_gap, probe, p_in, d, behind_limit, use_inlet)
+    if near.shape[0] == 0:
+        return (np.empty(0, np.int64), np.empty(0), np.empty((0, 3)), np.empty((0, 3)), np.empty(0, np.int64))
+    pos, unique = unique_probe_rows(probes, near.shape[0])
+    nq = unique.shape[0]
+    sd, closest, q_normal = np.empty(nq), np.empty((nq, 3)), np.empty((nq, 3))
+    query_points(unique, R, t, tri, plane, nfeat, rim, open_c, open_n, origin, h, ncell, nbk, block_of,
+                 cell_start, cand, cand_d, pad, sd, closest, q_normal)
+    qn, qc = expand_probe_rows(pos, q_normal, closest)
+    return neighbour_planes(p, elem, s, normal, sub, near, qn, qc, cos_same, max_plane_gap, radius)

@@ -263,6 +263,7 @@ class Simulation:
         # the mesh vessel reports each capsule's start sample (`Vessel.query_capsules` start)
         self._capsule_starts = isinstance(vessel, Vessel)
         self._introducer = self._make_introducer() if (vessel is not None and use_sheath) else None
+        self._mesh_rows = self._mesh_row_arguments()
         self.reset()
 
     # ------------------------------------------------------------------ construction helpers
@@ -623,6 +624,24 @@ class Simulation:
         back = 2.0 * self.params.length + 0.1
         return StraightSheath(r_in, back + 2.0 * self.model.radius, start=p_in - back * d, direction=d)
 
+    def _mesh_row_arguments(self) -> tuple[tuple[Any, ...], tuple[Any, ...]] | None:
+        """The sheath's and the mesh vessel's query arguments for `DK.answer_mesh_rows` (None
+        unless the vessel is a mesh `Vessel` and the introducer, if any, a `StraightSheath`)."""
+        from sim_core.analytic_vessels import StraightSheath
+
+        v, sheath = self.vessel, self._introducer
+        if not isinstance(v, Vessel) or not (sheath is None or isinstance(sheath, StraightSheath)):
+            return None
+        if sheath is None:  # no row is behind the inlet: placeholders
+            sh: tuple[Any, ...] = (np.zeros(3), np.array([1.0, 0.0, 0.0]), 0.0, 0.0)
+        else:
+            sh = (sheath.start, sheath.direction, sheath.length, sheath.radius)
+        f = v.field
+        mesh = (np.ascontiguousarray(v.R_WM, dtype=float), np.ascontiguousarray(v.p_WM, dtype=float), f.tri,
+                f.plane, f.nfeat, f.rim, f.open_c, f.open_n, f.origin, f.h, f.ncell, f.nb, f.block_of,
+                f.cell_start, f.cand, f.cand_d, f.pad, f.capsule_step, f.refine_below)
+        return sh, mesh
+
     def _behind_inlet(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Rows (capsules a-b) whose midpoint is less than two radii past the inlet plane (where a
         mesh's open end is ill-defined and the introducer sheath answers instead)."""
@@ -639,8 +658,12 @@ class Simulation:
         introducer sheath, the others the vessel; with ``km`` > 0 (detection rows, see _kernels_detect) a
         boundary point km + j whose sub-capsule j is asked too is answered from that capsule
         query's first sample, which is the same point (`Vessel.query_capsules` ``start``)."""
-        ahead, back, derived, source = DK.plan_row_queries(rows, behind, km, km > 0 and self._capsule_starts)
         r = self.model.radius
+        if self._mesh_rows is not None and self._capsule_starts:
+            DK.answer_mesh_rows(a, b, rows, behind, km, km > 0, *self._mesh_rows[0], r, *self._mesh_rows[1],
+                                clear, t, point, normal, acc)
+            return
+        ahead, back, derived, source = DK.plan_row_queries(rows, behind, km, km > 0 and self._capsule_starts)
         if back.size:
             qb = self._introducer.query_capsules(a[back], b[back], r)
             DK.store_row_answers(back, np.asarray(qb.clearance, float), np.asarray(qb.t, float),
@@ -760,6 +783,12 @@ class Simulation:
         if self.vessel is None or not hasattr(self.vessel, "query_points") or self._smooth_wall:
             return _NO_PLANES  # a smooth analytic wall: its tangent planes need no facet neighbours
         p = self.state.p
+        if self._mesh_rows is not None:  # the same chain in one compiled call
+            return DK.mesh_neighbour_planes(p, elem, s_par, normal, gap, sub, NEIGHBOUR_GAP, NEIGHBOUR_PROBE,
+                                            self._inlet_p, self._inlet_d, 2.0 * self.model.radius,
+                                            self._introducer is not None, NEIGHBOUR_COS,
+                                            NEIGHBOUR_GAP + NEIGHBOUR_PROBE, self.model.radius,
+                                            *self._mesh_rows[1][:17])
         # without an introducer the vessel answers everywhere; with one, only past the inlet
         near, probes = DK.neighbour_probes(p, elem, s_par, normal, gap, NEIGHBOUR_GAP, NEIGHBOUR_PROBE,
                                            self._inlet_p, self._inlet_d, 2.0 * self.model.radius,
