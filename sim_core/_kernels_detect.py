@@ -24,7 +24,7 @@ from sim_core.analytic_vessels import _sheath_capsules
 from sim_core.contact import _tangent_basis
 
 __all__ = ["capsule_rows", "behind_inlet", "skin_update", "skin_store", "select_rows", "neighbour_probes",
-           "plan_row_queries", "store_row_answers", "answer_mesh_rows", "mesh_neighbour_planes", "unique_probe_rows", "expand_probe_rows", "neighbour_planes", "plane_gaps", "append_planes", "predictor_closes_gap", "accumulate_slots",
+           "plan_row_queries", "store_row_answers", "answer_mesh_rows", "mesh_neighbour_planes", "detect_mesh", "unique_probe_rows", "expand_probe_rows", "neighbour_planes", "plane_gaps", "append_planes", "predictor_closes_gap", "accumulate_slots",
            "active_contacts", "step_motion"]
 
 
@@ -607,3 +607,50 @@ def mesh_neighbour_planes(p, elem, s, normal, gap, sub, max_gap, probe, p_in, d,
                  cell_start, cand, cand_d, pad, sd, closest, q_normal)
     qn, qc = expand_probe_rows(pos, q_normal, closest)
     return neighbour_planes(p, elem, s, normal, sub, near, qn, qc, cos_same, max_plane_gap, radius)
+
+
+@njit(cache=True, error_model="numpy")
+def detect_mesh(p, m, inlet_p, inlet_d, radius, cdist, skin_margin, lag_normal, sk_clear, sk_t, sk_point, sk_normal,
+                sk_acc, sk_p, sk_behind, sk_need, max_gap, probe, cos_same, max_plane_gap, barrier, kappa_cap,
+                sh_start, sh_d, sh_length, sh_radius, R, t, tri, plane, nfeat, rim, open_c, open_n, origin, h, ncell,
+                nbk, block_of, cell_start, cand, cand_d, pad, max_step, refine_below):
+    """`Simulation._detect` in one call for a mesh vessel behind an introducer sheath with the
+    Verlet skin (the default scene), no pinned planes: the rows of every element (`capsule_rows`),
+    those the skin (arrays ``sk_*``, updated) cannot skip answered (`answer_mesh_rows`), the
+    constraints (`select_rows`), their facet-neighbour planes (`mesh_neighbour_planes`,
+    `append_planes`), barrier origins and stiffnesses, with the same arithmetic as the Python
+    chain. Returns (smallest sub-capsule clearance, rows queried, elem, sub, s, point, normal,
+    t1, t2, gap0, off, lag (friction), kappa), the constraint arrays empty when none is near."""
+    n_el = p.shape[0] - 1
+    elems = np.arange(n_el)
+    km = n_el * m
+    n_rows = 2 * km + 1
+    a, b = np.empty((n_rows, 3)), np.empty((n_rows, 3))
+    row_e, row_sa, row_slot = np.empty(n_rows, np.int64), np.empty(n_rows), np.empty(n_rows, np.int64)
+    capsule_rows(p, elems, m, a, b, row_e, row_sa, row_slot)
+    behind = np.empty(n_rows, np.bool_)
+    behind_inlet(a, b, inlet_p, inlet_d, 2.0 * radius, behind)
+    idx = skin_update(p, sk_p, row_e, sk_clear, sk_acc, behind, sk_behind, cdist + skin_margin, sk_need)
+    if idx.shape[0]:
+        answer_mesh_rows(a, b, idx, behind, km, True, sh_start, sh_d, sh_length, sh_radius, radius,
+                         R, t, tri, plane, nfeat, rim, open_c, open_n, origin, h, ncell, nbk, block_of, cell_start,
+                         cand, cand_d, pad, max_step, refine_below, sk_clear, sk_t, sk_point, sk_normal, sk_acc)
+    min_clear, elem, s_par, point, normal, t1, t2, gap, sub, lag = select_rows(
+        p, sk_clear, sk_t, sk_point, sk_normal, row_e, row_sa, row_slot, km, m, cdist, lag_normal)
+    fric = lag.copy()
+    if elem.shape[0]:
+        x_elem, x_s, x_point, x_normal, x_sub = mesh_neighbour_planes(
+            p, elem, s_par, normal, gap, sub, max_gap, probe, inlet_p, inlet_d, 2.0 * radius, True, cos_same,
+            max_plane_gap, radius, R, t, tri, plane, nfeat, rim, open_c, open_n, origin, h, ncell, nbk, block_of,
+            cell_start, cand, cand_d, pad)
+        if x_elem.shape[0]:
+            elem, s_par, point, normal, t1, t2, gap, sub, lag, fric = append_planes(
+                p, radius, lag_normal, elem, s_par, point, normal, t1, t2, gap, sub, lag, fric,
+                x_elem, x_s, x_point, x_normal, x_sub)
+    k = elem.shape[0]
+    off = np.empty(k)
+    kappa = np.empty(k)
+    for i in range(k):
+        off[i] = min(0.0, gap[i] - 0.1 * barrier)
+        kappa[i] = 2.0 * min(lag[i], kappa_cap) / barrier
+    return min_clear, idx.shape[0], elem, sub, s_par, point, normal, t1, t2, gap, off, fric, kappa

@@ -731,6 +731,10 @@ class Simulation:
         self._cset = _NO_CONSTRAINTS
         if self.vessel is None:
             return
+        if (self._mesh_rows is not None and self._capsule_starts and self._introducer is not None
+                and self.detection_skin and self._pinned is None):
+            self._detect_mesh()
+            return
         elems = (np.arange(self.model.n - 1, dtype=np.int64) if self._introducer is not None
                  else self._inside_elements())
         if elems.size == 0:
@@ -771,6 +775,35 @@ class Simulation:
             # the adaptive barrier stiffness follows the last normal force, capped: uncapped, a large
             # force stiffens the barrier, which makes the next force larger (a runaway to 1e24 N)
             kappa=2.0 * np.minimum(lag, KAPPA_FORCE_CAP_N) / self.barrier_distance)
+
+    def _detect_mesh(self) -> None:
+        """`_detect` for a mesh vessel behind the introducer with the skin and no pinned planes, as
+        one compiled call (`DK.detect_mesh`: the same rows, queries and constraints)."""
+        n_rows = 2 * (self.model.n - 1) * self.subdivisions + 1
+        sk, p = self._skin, self.state.p
+        if sk is None or sk["clear"].shape[0] != n_rows:
+            sk = self._skin = {"clear": np.full(n_rows, -np.inf), "t": np.zeros(n_rows),
+                               "point": np.zeros((n_rows, 3)), "normal": np.zeros((n_rows, 3)),
+                               "acc": np.zeros(n_rows), "p": p.copy(), "behind": np.zeros(n_rows, np.bool_),
+                               "need": np.zeros(n_rows, np.bool_)}
+            # (the first call queries every row: its clearance is -inf; `behind` as _query_rows keeps it)
+            a = np.empty((n_rows, 3))
+            b = np.empty((n_rows, 3))
+            row_e, row_sa, row_slot = np.empty(n_rows, np.int64), np.empty(n_rows), np.empty(n_rows, np.int64)
+            DK.capsule_rows(p, np.arange(self.model.n - 1, dtype=np.int64), self.subdivisions, a, b, row_e,
+                            row_sa, row_slot)
+            sk["behind"][:] = self._behind_inlet(a, b)
+        (self._min_clearance, queried, elem, sub, s_par, point, normal, t1, t2, gap, off, fric,
+         kappa) = DK.detect_mesh(p, self.subdivisions, self._inlet_p, self._inlet_d, self.model.radius,
+                                 self._constraint_distance(), SKIN_MARGIN_M, self._lag_normal, sk["clear"], sk["t"],
+                                 sk["point"], sk["normal"], sk["acc"], sk["p"], sk["behind"], sk["need"],
+                                 NEIGHBOUR_GAP, NEIGHBOUR_PROBE, NEIGHBOUR_COS, NEIGHBOUR_GAP + NEIGHBOUR_PROBE,
+                                 self.barrier_distance, KAPPA_FORCE_CAP_N, *self._mesh_rows[0],
+                                 *self._mesh_rows[1])
+        self.stats.queried = int(queried)
+        if elem.size:
+            self._cset = ContactSet(elem=elem, sub=sub, s=s_par, point=point, normal=normal, t1=t1, t2=t2,
+                                    gap0=gap, off=off, lag=fric, force=np.zeros((elem.size, 3)), kappa=kappa)
 
     def _neighbour_planes(self, elem: np.ndarray, s_par: np.ndarray, normal: np.ndarray, gap: np.ndarray,
                           sub: np.ndarray) -> tuple[np.ndarray, ...]:
