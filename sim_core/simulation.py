@@ -127,17 +127,13 @@ class _SolverSettings:
     # too, and 7 steps ended on a capped solve. 20 (interleaved 3000-step insertions): 25 sub-stepped,
     # 1 ended capped, 2.92 instead of 2.98 iterations per step, p99 2.9-4.2 instead of 6.5-9.6 ms
     max_iter: int = 20
-    # a step has converged when Newton's next increment is below these (m, rad). Against a 1e-11 m
-    # solve of the same step (107 steps of the insertion bench, every 25th from step 300; node
-    # contact forces up to 9.1 N, base force up to 13 N), max / 95th percentile of the errors:
-    #   2e-6 m:  node positions 162 / 74 nm, a node's contact force 40 / 9 mN, base force 1.3 / 0.34 mN
-    #   1e-6 m:  162 / 12 nm, 30 / 4.4 mN, 1.3 / 0.19 mN
-    #   5e-7 m:  15 / 6.5 nm, 6.1 / 2.8 mN, 0.21 / 0.05 mN
-    # 2e-6 takes 1.93 Newton iterations per step of the insertion against 2.35 at 5e-7 (paired A/B,
-    # -14 % per step with >= 50 contacts); the base force a hand feels is off by at most 1.3 mN
-    # (1e-7 m, the value before 5e-7, had left 0.3 nm / 0.03 mN / 0.002 mN for 0.56 more iterations)
-    tol_x: float = 2e-6  # m, Newton increment
-    tol_r: float = 2e-4  # rad
+    # a step has converged when Newton's next increment is below these (m, rad); convergence is
+    # quadratic by then. Against a 1e-10 m solve of the same steps of the insertion bench (20 steps):
+    # 5e-7 m leaves <= 16 nm in the node positions, <= 13 mN in a contact force (of up to 4.9 N) and
+    # <= 0.08 mN in the base force; 1e-7 m left 0.3 nm / 0.03 mN / 0.002 mN for 0.56 more Newton
+    # iterations per contact step (4.41 vs 3.85 with >= 50 contacts, ~13 % of the solve)
+    tol_x: float = 5e-7  # m, Newton increment
+    tol_r: float = 5e-5  # rad
     max_rot_step: float = 0.5  # rad per iteration
     # m per Newton iteration in a vessel (a trust region): the step's minimiser is then the local one,
     # not a snap to another buckled shape that the line search would accept as an energy decrease
