@@ -495,9 +495,23 @@ class Simulation:
         a gap by half). A gripper driven by the stack moves unevenly from step to step (its poses
         and the physics steps are not in phase: 0, 1 or 2 increments per step); a stiff, damped
         catheter follows its base nearly rigidly, so this guess saves Newton the iteration that
-        the velocity guess would need to catch up."""
+        the velocity guess would need to catch up.
+
+        In a vessel the velocity step is scaled down to reach no farther than the solve's trust
+        region (`max_dx_step`, 0.1 mm, against the largest velocity component x dt): the guess stays where
+        Newton itself may go in one iteration. After a snap a node's last velocity is metres per
+        second; extrapolated, it put the guess of each sub-step at the next buckled shape, beyond
+        the trust region, and the redone step chattered (the motion per 25 us sub-step grew ~1.7x
+        per sub-step to 0.5 mm, fell back, and again): its 38 sub-stepped steps took over 40 % of
+        the insertion bench's CPU time. A steady insertion (50 um a step) is not affected."""
         g, s, c = self._guess, self.state, self._cset
-        SK.prepare_guess(g.p, g.R, g.v, g.w, s.p, s.R, s.v, s.w, self._p_target, self._R_target, static,
+        v, w = s.v, s.w
+        if not static and self.vessel is not None:
+            reach = self.dt * float(np.abs(s.v).max())
+            if reach > self.settings.max_dx_step:
+                k = self.settings.max_dx_step / reach
+                v, w = s.v * k, s.w * k
+        SK.prepare_guess(g.p, g.R, g.v, g.w, s.p, s.R, v, w, self._p_target, self._R_target, static,
                          self.dt, c.elem, c.s, c.normal, c.gap0, c.off, self._dp0, self._shift, self._ws.tmp,
                          self.guess_follows_gripper)
 

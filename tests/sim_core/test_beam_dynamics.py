@@ -92,6 +92,25 @@ def test_the_newton_guess_follows_an_unevenly_driven_gripper():
     assert np.abs(runs[True][1] - runs[False][1]).max() < 1e-8  # m: the same motion
 
 
+def test_the_newton_guess_stays_in_the_trust_region():
+    """In a vessel the velocity step of the Newton guess reaches no farther than the solve's trust
+    region (after a snap a node moves metres per second: extrapolated, the guess landed beyond
+    the region Newton may search, at the next buckled shape, and the sub-steps chattered); a
+    slower node keeps its whole velocity step."""
+    sim = Simulation.from_scene(None)
+    sim.set_auto_insertion(0.05)
+    sim.step(5)
+    axis = np.asarray(sim.vessel.insertion_direction, float)  # the catheter lies along it
+    trust = sim.settings.max_dx_step
+    for speed, moved in ((5.0, trust), (0.02, 0.02 * sim.dt)):  # m/s: a snap; a slow node
+        sim.state.v[:] = 0.0
+        sim.state.v[50] = speed * axis  # along the axis: no gap closes, the guess is taken
+        sim._prepare_guess(False)
+        d = sim._guess.p - sim.state.p
+        rel = (d[50] - d[49]) @ axis  # node 49 (at rest) moved only by the gripper's rigid shift
+        assert rel == pytest.approx(moved, rel=1e-9)
+
+
 def test_twisting_the_gripper_turns_a_free_rod_rigidly():
     sim = Simulation(DEFAULT, gravity=(0.0, 0.0, 0.0))
     th = 0.1
