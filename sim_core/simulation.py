@@ -722,11 +722,7 @@ class Simulation:
             self._answer_rows(a, b, np.arange(n, dtype=np.int64), behind, km, clear, t, point, normal, _NO_ACC)
             return clear, t, point, normal
         p = self.state.p
-        sk = self._skin
-        if sk is None or sk["clear"].shape[0] != n:
-            sk = self._skin = {"clear": np.full(n, -np.inf), "t": np.zeros(n), "point": np.zeros((n, 3)),
-                               "normal": np.zeros((n, 3)), "acc": np.zeros(n), "p": p.copy(),
-                               "behind": behind.copy(), "need": np.zeros(n, np.bool_)}
+        sk = self._skin_for(n)
         idx = DK.skin_update(p, sk["p"], row_e, sk["clear"], sk["acc"], behind, sk["behind"],
                              self._constraint_distance() + SKIN_MARGIN_M, sk["need"])
         self.stats.queried = int(idx.size)
@@ -786,23 +782,20 @@ class Simulation:
             # force stiffens the barrier, which makes the next force larger (a runaway to 1e24 N)
             kappa=2.0 * np.minimum(lag, KAPPA_FORCE_CAP_N) / self.barrier_distance)
 
+    def _skin_for(self, n: int) -> dict[str, np.ndarray]:
+        """The detection's skin cache (`_query_rows`) for n rows: a new one, whose every row is
+        queried at its first use (clearance -inf), when there is none or the row count changed."""
+        sk = self._skin
+        if sk is None or sk["clear"].shape[0] != n:
+            sk = self._skin = {"clear": np.full(n, -np.inf), "t": np.zeros(n), "point": np.zeros((n, 3)),
+                               "normal": np.zeros((n, 3)), "acc": np.zeros(n), "p": self.state.p.copy(),
+                               "behind": np.zeros(n, np.bool_), "need": np.zeros(n, np.bool_)}
+        return sk
+
     def _detect_mesh(self) -> None:
         """`_detect` for a mesh vessel behind the introducer with the skin and no pinned planes, as
         one compiled call (`DK.detect_mesh`: the same rows, queries and constraints)."""
-        n_rows = 2 * (self.model.n - 1) * self.subdivisions + 1
-        sk, p = self._skin, self.state.p
-        if sk is None or sk["clear"].shape[0] != n_rows:
-            sk = self._skin = {"clear": np.full(n_rows, -np.inf), "t": np.zeros(n_rows),
-                               "point": np.zeros((n_rows, 3)), "normal": np.zeros((n_rows, 3)),
-                               "acc": np.zeros(n_rows), "p": p.copy(), "behind": np.zeros(n_rows, np.bool_),
-                               "need": np.zeros(n_rows, np.bool_)}
-            # (the first call queries every row: its clearance is -inf; `behind` as _query_rows keeps it)
-            a = np.empty((n_rows, 3))
-            b = np.empty((n_rows, 3))
-            row_e, row_sa, row_slot = np.empty(n_rows, np.int64), np.empty(n_rows), np.empty(n_rows, np.int64)
-            DK.capsule_rows(p, np.arange(self.model.n - 1, dtype=np.int64), self.subdivisions, a, b, row_e,
-                            row_sa, row_slot)
-            sk["behind"][:] = self._behind_inlet(a, b)
+        sk, p = self._skin_for(2 * (self.model.n - 1) * self.subdivisions + 1), self.state.p
         (self._min_clearance, queried, elem, sub, s_par, point, normal, t1, t2, gap, off, fric,
          kappa) = DK.detect_mesh(p, self.subdivisions, self._inlet_p, self._inlet_d, self.model.radius,
                                  self._constraint_distance(), SKIN_MARGIN_M, self._lag_normal, sk["clear"], sk["t"],
