@@ -23,7 +23,7 @@ from sim_core._kernels_geometry import query_capsules, query_points
 from sim_core.analytic_vessels import _sheath_capsules
 from sim_core.contact import _tangent_basis
 
-__all__ = ["capsule_rows", "behind_inlet", "skin_update", "skin_store", "select_rows", "neighbour_probes",
+__all__ = ["capsule_rows", "behind_inlet", "skin_update", "select_rows", "neighbour_probes",
            "plan_row_queries", "store_row_answers", "answer_mesh_rows", "mesh_neighbour_planes", "detect_mesh", "unique_probe_rows", "expand_probe_rows", "neighbour_planes", "plane_gaps", "append_planes", "predictor_closes_gap", "accumulate_slots",
            "active_contacts", "step_motion"]
 
@@ -119,41 +119,28 @@ def plan_row_queries(idx, behind, km, derive):
     """
     n = idx.shape[0]
     pos = np.full(km, -1, np.int64)  # position in `ahead` of each queried sub-capsule
-    is_derived = np.zeros(n, np.bool_)
-    n_back = 0
-    n_ahead = 0
-    n_der = 0
-    for k in range(n):
-        r = idx[k]
-        if behind[r]:
-            n_back += 1
-            continue
-        if derive and km <= r < 2 * km and pos[r - km] >= 0:
-            is_derived[k] = True
-            n_der += 1
-            continue
-        if r < km:
-            pos[r] = n_ahead
-        n_ahead += 1
-    ahead = np.empty(n_ahead, np.int64)
-    back = np.empty(n_back, np.int64)
-    derived = np.empty(n_der, np.int64)
-    source = np.empty(n_der, np.int64)
+    ahead = np.empty(n, np.int64)
+    back = np.empty(n, np.int64)
+    derived = np.empty(n, np.int64)
+    source = np.empty(n, np.int64)
     ia = 0
     ib = 0
     idr = 0
-    for k in range(n):
+    for k in range(n):  # ascending: a sub-capsule (row j < km) comes before its point (km + j)
         r = idx[k]
         if behind[r]:
             back[ib] = r
             ib += 1
-        elif is_derived[k]:
+        elif derive and km <= r < 2 * km and pos[r - km] >= 0:
             derived[idr] = r
             source[idr] = pos[r - km]
             idr += 1
         else:
+            if r < km:
+                pos[r] = ia
             ahead[ia] = r
             ia += 1
+    ahead, back, derived, source = ahead[:ia].copy(), back[:ib].copy(), derived[:idr].copy(), source[:idr].copy()
     return ahead, back, derived, source
 
 
@@ -223,19 +210,6 @@ def answer_mesh_rows(a, b, rows, behind, km, derive, sh_start, sh_d, sh_length, 
                        refine_below, qc, qt, qp, qn, s_sd, s_cl, s_n)
         store_row_answers(ahead, qc, qt, qp, qn, derived, source, s_sd, s_cl, s_n, radius,
                           clear, t_out, point, normal, acc)
-
-
-@njit(cache=True, error_model="numpy")
-def skin_store(idx, q_clear, q_t, q_point, q_normal, clear, t, point, normal, acc):
-    """Store the answers of the queried rows ``idx`` in the skin's cache (their motion bound restarts)."""
-    for k in range(idx.shape[0]):
-        r = idx[k]
-        clear[r] = q_clear[k]
-        t[r] = q_t[k]
-        for c in range(3):
-            point[r, c] = q_point[k, c]
-            normal[r, c] = q_normal[k, c]
-        acc[r] = 0.0
 
 
 @njit(cache=True, error_model="numpy")

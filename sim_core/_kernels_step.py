@@ -47,14 +47,26 @@ def fill_loads(f_ext, load, mass, gravity, f_user):
 
 @njit(cache=True, error_model="numpy")
 def prepare_guess(g_p, g_R, g_v, g_w, s_p, s_R, s_v, s_w, p_target, R_target, static, dt,
-                  c_elem, c_s, c_normal, c_gap0, c_off, dp0, shift, work, follow):
+                  c_elem, c_s, c_normal, c_gap0, c_off, dp0, shift, work, follow, max_reach):
     """Initial Newton iterate (see `Simulation._prepare_guess`): the state, node 0 at the gripper
     target and, in dynamics, the other nodes advanced by their last velocity unless that would
     close a constraint's gap by half. ``follow``: the other nodes also take, as a rigid
     translation, the part of the gripper's displacement its last velocity did not predict (if over
     `FOLLOW_MIN_M`), unless
-    that closes a gap by half (then as without it). dp0 and shift (3,) are scratch; work (6n,) is
-    overwritten."""
+    that closes a gap by half (then as without it). In dynamics the velocities are first scaled
+    down so that the velocity step reaches at most ``max_reach`` (m, against the largest velocity
+    component x dt: the solve's trust region; inf for none). dp0 and shift (3,) are scratch; work
+    (6n,) is overwritten."""
+    if not static:
+        vmax = 0.0
+        for i in range(s_v.shape[0]):
+            for a in range(3):
+                vmax = max(vmax, abs(s_v[i, a]))
+        reach = dt * vmax
+        if reach > max_reach:
+            k = max_reach / reach
+            s_v = s_v * k
+            s_w = s_w * k
     g_p[:, :] = s_p
     g_R[:, :, :] = s_R
     g_v[:, :] = s_v

@@ -20,7 +20,7 @@ from sim_core import _kernels_detect as DK
 from sim_core import _kernels_step as SK
 from sim_core.beam import BeamModel, BeamState, rest_configuration
 from sim_core.contact import ContactSet
-from sim_core.vessel import PointQuery, Vessel, vessel_from_scene
+from sim_core.vessel import Vessel, vessel_from_scene
 from sim_core.integrator import Workspace, solve_newton
 from sim_core.params import CatheterParams
 
@@ -505,15 +505,10 @@ class Simulation:
         per sub-step to 0.5 mm, fell back, and again): its 38 sub-stepped steps took over 40 % of
         the insertion bench's CPU time. A steady insertion (50 um a step) is not affected."""
         g, s, c = self._guess, self.state, self._cset
-        v, w = s.v, s.w
-        if not static and self.vessel is not None:
-            reach = self.dt * float(np.abs(s.v).max())
-            if reach > self.settings.max_dx_step:
-                k = self.settings.max_dx_step / reach
-                v, w = s.v * k, s.w * k
-        SK.prepare_guess(g.p, g.R, g.v, g.w, s.p, s.R, v, w, self._p_target, self._R_target, static,
+        SK.prepare_guess(g.p, g.R, g.v, g.w, s.p, s.R, s.v, s.w, self._p_target, self._R_target, static,
                          self.dt, c.elem, c.s, c.normal, c.gap0, c.off, self._dp0, self._shift, self._ws.tmp,
-                         self.guess_follows_gripper)
+                         self.guess_follows_gripper,
+                         self.settings.max_dx_step if self.vessel is not None else math.inf)
 
     def _solve(self, static: bool, load: float, hmode: int | None = None,
                settings: _SolverSettings | None = None) -> bool:
@@ -638,9 +633,11 @@ class Simulation:
         back = 2.0 * self.params.length + 0.1
         return StraightSheath(r_in, back + 2.0 * self.model.radius, start=p_in - back * d, direction=d)
 
-    def _mesh_row_arguments(self) -> tuple[tuple[Any, ...], tuple[Any, ...]] | None:
-        """The sheath's and the mesh vessel's query arguments for `DK.answer_mesh_rows` (None
-        unless the vessel is a mesh `Vessel` and the introducer, if any, a `StraightSheath`)."""
+    def _mesh_row_arguments(self) -> tuple[tuple[Any, ...], tuple[Any, ...], tuple[Any, ...]] | None:
+        """The compiled detection's arguments (`DK.answer_mesh_rows`, `DK.detect_mesh`,
+        `DK.mesh_neighbour_planes`): the sheath's, the mesh vessel's field and pose (its point
+        query's), and the capsule query's sampling. None unless the vessel is a mesh `Vessel` and
+        the introducer, if any, a `StraightSheath`."""
         from sim_core.analytic_vessels import StraightSheath
 
         v, sheath = self.vessel, self._introducer
@@ -653,8 +650,8 @@ class Simulation:
         f = v.field
         mesh = (np.ascontiguousarray(v.R_WM, dtype=float), np.ascontiguousarray(v.p_WM, dtype=float), f.tri,
                 f.plane, f.nfeat, f.rim, f.open_c, f.open_n, f.origin, f.h, f.ncell, f.nb, f.block_of,
-                f.cell_start, f.cand, f.cand_d, f.pad, f.capsule_step, f.refine_below)
-        return sh, mesh
+                f.cell_start, f.cand, f.cand_d, f.pad)
+        return sh, mesh, (f.capsule_step, f.refine_below)
 
     def _behind_inlet(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Rows (capsules a-b) whose midpoint is less than two radii past the inlet plane (where a
@@ -669,31 +666,29 @@ class Simulation:
         """Query the capsules ``rows`` of (a, b) and write their answers into the row arrays (and
         restart their motion bound ``acc``, if it has a row each). Rows behind the inlet (and up
         to two radii past it, where a mesh's open end is ill-defined: ``behind``) ask the
-        introducer sheath, the others the vessel; with ``km`` > 0 (detection rows, see _kernels_detect) a
-        boundary point km + j whose sub-capsule j is asked too is answered from that capsule
-        query's first sample, which is the same point (`Vessel.query_capsules` ``start``)."""
+        introducer sheath, the others the vessel. For a mesh vessel (one compiled call,
+        `DK.answer_mesh_rows`) with ``km`` > 0 (detection rows, see _kernels_detect), a boundary point
+        km + j whose sub-capsule j is asked too is answered from that capsule query's first sample,
+        which is the same point (`Vessel.query_capsules` ``start``); any other vessel answers every
+        row through its own query."""
         r = self.model.radius
         if self._mesh_rows is not None and self._capsule_starts:
-            DK.answer_mesh_rows(a, b, rows, behind, km, km > 0, *self._mesh_rows[0], r, *self._mesh_rows[1],
+            sheath, mesh, capsule = self._mesh_rows
+            DK.answer_mesh_rows(a, b, rows, behind, km, km > 0, *sheath, r, *mesh, *capsule,
                                 clear, t, point, normal, acc)
             return
-        ahead, back, derived, source = DK.plan_row_queries(rows, behind, km, km > 0 and self._capsule_starts)
+        # any other vessel (or `_capsule_starts` off): every row queried through the vessel's API
+        ahead, back, _, _ = DK.plan_row_queries(rows, behind, km, False)
         if back.size:
             qb = self._introducer.query_capsules(a[back], b[back], r)
             DK.store_row_answers(back, np.asarray(qb.clearance, float), np.asarray(qb.t, float),
                                  np.asarray(qb.point, float), np.asarray(qb.normal, float), _NO_ROWS, _NO_ROWS,
                                  _NO_ACC, _NO_3, _NO_3, r, clear, t, point, normal, acc)
         if ahead.size:
-            if derived.size:
-                start = PointQuery.empty(ahead.size)
-                qa = self.vessel.query_capsules(a[ahead], b[ahead], r, start=start)
-                sd, closest, s_normal = start.signed_distance, start.closest, start.normal
-            else:
-                qa = self.vessel.query_capsules(a[ahead], b[ahead], r)
-                sd, closest, s_normal = _NO_ACC, _NO_3, _NO_3
+            qa = self.vessel.query_capsules(a[ahead], b[ahead], r)
             DK.store_row_answers(ahead, np.asarray(qa.clearance, float), np.asarray(qa.t, float),
-                                 np.asarray(qa.point, float), np.asarray(qa.normal, float), derived, source,
-                                 sd, closest, s_normal, r, clear, t, point, normal, acc)
+                                 np.asarray(qa.point, float), np.asarray(qa.normal, float), _NO_ROWS, _NO_ROWS,
+                                 _NO_ACC, _NO_3, _NO_3, r, clear, t, point, normal, acc)
 
     def _constraint_distance(self) -> float:
         """Rows closer than this become constraints: the scene's contact distance, but no more than
@@ -796,13 +791,13 @@ class Simulation:
         """`_detect` for a mesh vessel behind the introducer with the skin and no pinned planes, as
         one compiled call (`DK.detect_mesh`: the same rows, queries and constraints)."""
         sk, p = self._skin_for(2 * (self.model.n - 1) * self.subdivisions + 1), self.state.p
+        sheath, mesh, capsule = self._mesh_rows
         (self._min_clearance, queried, elem, sub, s_par, point, normal, t1, t2, gap, off, fric,
          kappa) = DK.detect_mesh(p, self.subdivisions, self._inlet_p, self._inlet_d, self.model.radius,
                                  self._constraint_distance(), SKIN_MARGIN_M, self._lag_normal, sk["clear"], sk["t"],
                                  sk["point"], sk["normal"], sk["acc"], sk["p"], sk["behind"], sk["need"],
                                  NEIGHBOUR_GAP, NEIGHBOUR_PROBE, NEIGHBOUR_COS, NEIGHBOUR_GAP + NEIGHBOUR_PROBE,
-                                 self.barrier_distance, KAPPA_FORCE_CAP_N, *self._mesh_rows[0],
-                                 *self._mesh_rows[1])
+                                 self.barrier_distance, KAPPA_FORCE_CAP_N, *sheath, *mesh, *capsule)
         self.stats.queried = int(queried)
         if elem.size:
             self._cset = ContactSet(elem=elem, sub=sub, s=s_par, point=point, normal=normal, t1=t1, t2=t2,
@@ -828,7 +823,7 @@ class Simulation:
                                             self._inlet_p, self._inlet_d, 2.0 * self.model.radius,
                                             self._introducer is not None, NEIGHBOUR_COS,
                                             NEIGHBOUR_GAP + NEIGHBOUR_PROBE, self.model.radius,
-                                            *self._mesh_rows[1][:17])
+                                            *self._mesh_rows[1])
         # without an introducer the vessel answers everywhere; with one, only past the inlet
         near, probes = DK.neighbour_probes(p, elem, s_par, normal, gap, NEIGHBOUR_GAP, NEIGHBOUR_PROBE,
                                            self._inlet_p, self._inlet_d, 2.0 * self.model.radius,
