@@ -196,10 +196,31 @@ def element_strains(pi, Ri, pj, Rj, l0, gam, kap, Re, S, V):
     Q, H, Jri, Jrh, U, Ji, Jj = S[0], S[1], S[2], S[3], S[4], S[5], S[6]
     psi, half, u = V[0], V[1], V[2]
     mtm3(Ri, Rj, Q)
-    so3_log(Q, psi)
+    # psi = log(Q) through Q's unit quaternion (x, y, z, w), w >= 0: with th = |psi| / 2,
+    # sin th = s = |(x, y, z)| and cos th = w, so exp(psi / 2), Jr(psi / 2) and Jr^-1(psi) below
+    # need no further trigonometric call (the half-angle identities of so3_exp / so3_jr / so3_jr_inv)
+    x, y, z, w = _quat_of(Q)
+    s2 = x * x + y * y + z * z
+    s = math.sqrt(s2)
+    th = math.atan2(s, w)
+    if s < 1e-9:
+        f = 2.0 / w * (1.0 - s2 / (3.0 * w * w))
+    else:
+        f = 2.0 * th / s
+    psi[0] = f * x
+    psi[1] = f * y
+    psi[2] = f * z
     for a in range(3):
         half[a] = 0.5 * psi[a]
-    so3_exp(half, H)
+    th2 = half[0] * half[0] + half[1] * half[1] + half[2] * half[2]
+    # H = exp(psi / 2) = I + ea [h]x + eb [h]x^2: ea = sin th / th, eb = (1 - cos th) / th^2 = s^2 / ((1 + w) th^2)
+    if th2 < 1e-12:
+        ea = 1.0 - th2 / 6.0
+        eb = 0.5 - th2 / 24.0
+    else:
+        ea = s / th
+        eb = s2 / ((1.0 + w) * th2)
+    _i_hat_hat2(half, th2, ea, eb, H)
     mm3(Ri, H, Re)
     d0, d1, d2 = pj[0] - pi[0], pj[1] - pi[1], pj[2] - pi[2]
     for a in range(3):
@@ -209,8 +230,21 @@ def element_strains(pi, Ri, pj, Rj, l0, gam, kap, Re, S, V):
     gam[2] = u[2] / l0
     for a in range(3):
         kap[a] = psi[a] / l0
-    so3_jr_inv(psi, Jri)
-    so3_jr(half, Jrh)
+    # Jr^-1(psi), angle t = 2 th: 1 + cos t = 2 w^2, sin t = 2 s w
+    t2 = 4.0 * th2
+    if t2 < 1e-6:
+        c = 1.0 / 12.0 + t2 / 720.0
+    else:
+        c = 1.0 / t2 - w / (4.0 * th * s)
+    _i_hat_hat2(psi, t2, 0.5, c, Jri)
+    # Jr(psi / 2): (1 - cos th) / th^2 = eb, (th - sin th) / th^3
+    if th2 < 1e-8:
+        ja = 0.5 - th2 / 24.0
+        jb = 1.0 / 6.0 - th2 / 120.0
+    else:
+        ja = eb
+        jb = (th - s) / (th2 * th)
+    _i_hat_hat2(half, th2, -ja, jb, Jrh)
     hat(u, U)
     for r in range(3):
         for c in range(3):
@@ -225,7 +259,7 @@ def element_strains(pi, Ri, pj, Rj, l0, gam, kap, Re, S, V):
     mm3(U, Jj, S[9])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def element_terms(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, g, He, nm, mm, want_h, gam, kap, Re, S, V):
     """Elastic energy (J) of one element, gradient g (12,) (N, N m) and, if want_h, the tangent
     He (12x12, symmetric): the material (Gauss-Newton) part l0 (Jg^T Cg Jg + Jk^T Ck Jk) plus the
@@ -322,21 +356,24 @@ def _add_geometric_stiffness(nm, Re, Ji, Jj, u, He, G, Sm):
             He[3 + c, 6 + r] -= gi
             He[6 + r, 9 + c] -= gj
             He[9 + c, 6 + r] -= gj
+    # rotation blocks A^T sym(B [u]x) A: Ji^T Sm Ji, Ji^T Sm Jj, Jj^T Sm Jj, with G = Sm Ji
+    # (G is free again: the translation-rotation blocks are done) and Sm Jj a column at a time
+    for k in range(3):
+        for b in range(3):
+            G[k, b] = Sm[k, 0] * Ji[0, b] + Sm[k, 1] * Ji[1, b] + Sm[k, 2] * Ji[2, b]
     for a in range(3):
         for b in range(3):
-            sii = 0.0
-            sij = 0.0
-            sjj = 0.0
-            for k in range(3):
-                for m in range(3):
-                    sk = Sm[k, m]
-                    sii += Ji[k, a] * sk * Ji[m, b]
-                    sij += Ji[k, a] * sk * Jj[m, b]
-                    sjj += Jj[k, a] * sk * Jj[m, b]
+            sii = Ji[0, a] * G[0, b] + Ji[1, a] * G[1, b] + Ji[2, a] * G[2, b]
+            sij = G[0, a] * Jj[0, b] + G[1, a] * Jj[1, b] + G[2, a] * Jj[2, b]  # (Sm Ji)^T = Ji^T Sm
             He[3 + a, 3 + b] += sii
             He[3 + a, 9 + b] += sij
             He[9 + b, 3 + a] += sij
-            He[9 + a, 9 + b] += sjj
+    for b in range(3):
+        t0 = Sm[0, 0] * Jj[0, b] + Sm[0, 1] * Jj[1, b] + Sm[0, 2] * Jj[2, b]
+        t1 = Sm[1, 0] * Jj[0, b] + Sm[1, 1] * Jj[1, b] + Sm[1, 2] * Jj[2, b]
+        t2 = Sm[2, 0] * Jj[0, b] + Sm[2, 1] * Jj[1, b] + Sm[2, 2] * Jj[2, b]
+        for a in range(3):
+            He[9 + a, 9 + b] += Jj[0, a] * t0 + Jj[1, a] * t1 + Jj[2, a] * t2
 
 
 @njit(cache=True, error_model="numpy")
