@@ -8,10 +8,31 @@ D = alpha M + beta K_n (SOFA's EulerImplicit convention) reads, per node,
 
 (the gyroscopic term w x J w is dropped: the section's rotary inertia is ~1e-12 kg m^2). Newton on
 this residual uses the tangent  A = (1/dt^2 + alpha/dt) M + (beta/dt) K_n + K(q) + contact tangent,
-all block-tridiagonal, factorised by a banded Cholesky (O(n) per iteration). The static solve drops
-the inertia and damping terms and uses the full (material + geometric) tangent. The contact
-multipliers are updated after every Newton iteration (augmented Lagrangian); the loop stops when the
-increment and the multiplier change are below tolerance, or at max_iter (a step never hangs).
+all block-tridiagonal, factorised by a banded Cholesky (O(n) per iteration), with a feasible
+backtracking line search on the step's incremental potential (the contact barrier of
+`sim_core.contact` included). The loop stops when an increment is below tolerance, or at max_iter
+(a step never hangs). The static solve drops the inertia and damping terms and uses the full
+(material + geometric, finite-difference) tangent.
+
+Two economies of the dynamic step, which change where it ends by far less than its tolerance
+(single steps of the insertion bench against full Newton: <= 0.006 um, <= 0.03 mN in the base force):
+
+* K_n is the beam tangent at the step's first iterate (the predicted state). While the iterate stays
+  within ``freeze_distance`` of it, later iterations take K(q) = K_n too, and the line search's trial
+  points assemble the gradient only (35 instead of 59 us for the default catheter). With the
+  study's Rayleigh coefficient beta = 0.1 s at dt = 1 ms the beam part of A is (1 + beta/dt) K, so
+  K_n for K(q) changes A by a hundredth of K's change over a few micrometres: Newton takes as many
+  iterations (insertion bench: the same histogram within a few steps) and ends within 1e-10 um of
+  where it did. A snap, which moves the iterate farther, assembles the tangent at every trial.
+* In a calm step (the iterate within ``freeze_distance`` of the first one), after a full step whose
+  increment was below ``chord_below`` tolerances, Newton is one increment from done (the next one is
+  typically ~1/50 of it): the next increment is first solved with the last iteration's factor (a
+  chord step: the contact forces at the new iterate, no contact tangent, no factorisation). Below a
+  tenth of the tolerance it ends the solve; otherwise the iteration goes on as a full one. (A chord
+  step below the tolerance itself was not enough: where a contact's barrier stiffness had changed,
+  the last factor underestimated the remaining correction and steps ended 0.55 um from where full
+  Newton ends them, against <= 0.006 um with the tenth. Chord steps in the hard steps of a snap
+  also made sub-stepped steps more frequent, 30 instead of 24 in seven perturbed insertions.)
 """
 from __future__ import annotations
 
@@ -24,6 +45,7 @@ from sim_core import _kernels as K
 from sim_core.contact import contact_terms, max_feasible_step
 
 __all__ = ["solve_newton", "Workspace"]
+
 
 
 class Workspace:
@@ -50,16 +72,20 @@ class Workspace:
 @njit(cache=True, error_model="numpy")
 def _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
               dt, alpha, beta, static, hmode, ws_grad, ws_band, ws_kn, ws_dq, ws_tmp,
-              ws_nm, ws_mm, dxw, dthb, dthw, resid, first, fresh, fresh_energy, kdq, use_kdq):
+              ws_nm, ws_mm, dxw, dthb, dthw, resid, first, fresh, fresh_energy, kdq, use_kdq, use_kn):
     """Residual (6n,) and beam tangent (band) at the current iterate; on `first`, store K_n.
     With `fresh`, ws_grad/ws_band/ws_nm/ws_mm already hold the beam terms at (p, R) (assembled by
     the line search's accepted trial) and `fresh_energy` their energy. With `use_kdq`, kdq holds
-    the accepted trial's K_n dq and dxw/dthb/dthw its increments, which are those at (p, R)."""
+    the accepted trial's K_n dq and dxw/dthb/dthw its increments, which are those at (p, R). With
+    `use_kn` the beam tangent is K_n (only the gradient is assembled, if not `fresh`)."""
     n = p.shape[0]
     if fresh:
         energy = fresh_energy
     else:
-        energy = K.assemble_beam(p, R, l0, Cg, Ck, gam0, kap0, ws_grad, ws_band, ws_nm, ws_mm, hmode)
+        energy = K.assemble_beam(p, R, l0, Cg, Ck, gam0, kap0, ws_grad, ws_band, ws_nm, ws_mm,
+                                 0 if use_kn else hmode)
+    if use_kn:
+        ws_band[:, :] = ws_kn
     if not use_kdq:
         K.rotation_increments(R_n, R, dthb, dthw)
         for i in range(n):
@@ -198,7 +224,7 @@ def _step_size(dq, n, max_rot_step, max_dx_step):
 def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
                  dt, alpha, beta, static, hmode,
                  c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_force, radius, mu, kappa_factor, ghat, eps,
-                 max_iter, tol_x, tol_r, max_rot_step, max_dx_step, max_backtracks,
+                 max_iter, tol_x, tol_r, max_rot_step, max_dx_step, max_backtracks, freeze_distance, chord_below,
                  grad, band, kn, chol, dq, tmp, nm, mm, dxw, dthb, dthw, resid, info):
     """Minimise the step's incremental potential by Newton + feasible backtracking line search.
 
@@ -225,14 +251,36 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
     accepted = False  # the last line search accepted its trial: phi_acc, kdq and the increments are at (p, R)
     phi_acc = 0.0
     kdq = np.empty(N)
-    ls_mode = 1 if hmode == 1 else 0  # the Gauss-Newton tangent is cheap enough to assemble ahead
+    moved = 0.0  # bound on how far the iterate is from the first one (where K_n was assembled), m
+    use_kn = False  # this iteration takes the beam tangent K_n
+    chord = False  # this iteration first tries the last iteration's factor
     for it in range(max_iter):
         first = it == 0
         reuse = fresh and not first
         rest = accepted and not first and not static
         energy = _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
                            dt, alpha, beta, static, hmode, grad, band, kn, dq, tmp, nm, mm, dxw, dthb,
-                           dthw, resid, first, reuse, e_fresh, kdq, rest)
+                           dthw, resid, first, reuse, e_fresh, kdq, rest, use_kn)
+        if chord:
+            # the last increment was a small full step: Newton has all but converged, and the
+            # factor of the last iteration's matrix is enough to tell. Its (chord) increment
+            # below a tenth of the tolerance ends the solve without this iteration's contact
+            # tangent and factorisation (see the module docstring)
+            phi_c = contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa,
+                                  ghat, eps, R, dxw, dthw, resid, band, False, c_force)
+            if not phi_c < math.inf:
+                info[0] = it + 1
+                info[1] = 0.0
+                return False
+            for r in range(N):
+                dq[r] = -resid[r] if r >= 6 else 0.0
+            K.node_solve(chol, 1, dq)
+            xmax, rmax, scale = _step_size(dq, n, max_rot_step, max_dx_step)
+            if scale == 1.0 and xmax < 0.1 * tol_x and rmax < 0.1 * tol_r and max_feasible_step(
+                    c_elem, c_s, c_n, c_gap, c_off, radius, dxw, dthw, dq) == 1.0:
+                K.update_configuration(p, R, dq, 1)
+                converged = True
+                break
         if not static:
             _add_inertia_damping(band, kn, mass, inertia, dt, alpha, beta)
         if it == 0:
@@ -241,12 +289,16 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
                 for a in range(3):
                     dmax = max(dmax, band[6 * i + a, 0])
             kappa = kappa_factor * dmax
-        phi_c = contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa, ghat, eps,
-                              R, dxw, dthw, resid, band, True, c_force)
-        if not phi_c < math.inf:
-            info[0] = it + 1
-            info[1] = 0.0
-            return False
+        if chord:  # not converged after all: the contact tangent (its forces are in resid already)
+            contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa, ghat, eps,
+                          R, dxw, dthw, w1, band, True, c_force)
+        else:
+            phi_c = contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa,
+                                  ghat, eps, R, dxw, dthw, resid, band, True, c_force)
+            if not phi_c < math.inf:
+                info[0] = it + 1
+                info[1] = 0.0
+                return False
         if not _factor_sym(band, chol, 1e-9 * dmax):
             info[0] = it + 1
             info[1] = 0.0
@@ -276,12 +328,20 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
         else:
             phi0 = energy + phi_c + _merit_rest(dxw, dthb, v_n, w_n, mass, inertia, f_ext, dt, alpha, beta,
                                                 static, kn, w1, w2)
+        # near the first iterate (a calm step) the trial assembles the gradient only and the next
+        # iteration takes K_n as the beam tangent; farther (a snap) the trial assembles the tangent
+        freeze = not static and hmode == 1 and moved + scale * xmax < freeze_distance
+        ls_mode = 0 if (freeze or hmode != 1) else 1
         step, e_fresh, fresh, accepted, phi_acc = _line_search(
             p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
             dt, alpha, beta, static, c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_force,
             radius, mu, kappa, ghat, eps, phi0, dq, resid, max_backtracks,
-            grad, band, kn, nm, mm, dxw, dthb, dthw, tmp, p_try, R_try, w1, w2, ls_mode, kdq)
+            grad, band, kn, nm, mm, dxw, dthb, dthw, tmp, p_try, R_try, w1, w2, ls_mode, kdq, freeze)
+        use_kn = freeze and fresh
         scale *= step
+        moved += scale * xmax
+        chord = (not static and accepted and scale == 1.0 and xmax < chord_below * tol_x
+                 and rmax < chord_below * tol_r and moved < freeze_distance)
     if converged and not static:
         # the last increment was below tolerance: the free rows keep the residual of the iterate
         # before it; the gripper rows, the increments and the contact forces are evaluated at the
@@ -304,7 +364,7 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
         # final residual and contact forces at the result
         _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
                   dt, alpha, beta, static, 0, grad, band, kn, dq, tmp, nm, mm, dxw, dthb, dthw, resid, False,
-                  False, 0.0, kdq, False)
+                  False, 0.0, kdq, False, False)
         contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa, ghat, eps,
                       R, dxw, dthw, resid, band, False, c_force)
         fres = 0.0
@@ -321,13 +381,16 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
 def _line_search(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
                  dt, alpha, beta, static, c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_force,
                  radius, mu, kappa, ghat, eps, phi0, dq, resid, max_backtracks,
-                 grad, band, kn, nm, mm, dxw, dthb, dthw, tmp, p_try, R_try, w1, w2, tangent_mode, kdq):
+                 grad, band, kn, nm, mm, dxw, dthb, dthw, tmp, p_try, R_try, w1, w2, tangent_mode, kdq,
+                 gradient_only):
     """Backtracking (Armijo) on the incremental potential along dq; applies the accepted step.
 
     The full step is evaluated with the beam tangent (``tangent_mode`` > 0) so that, when it is
-    accepted (the usual case), the next Newton iteration reuses that assembly instead of redoing it.
-    Returns (accepted step fraction, beam energy there, whether grad/band/nm/mm hold the beam
-    terms at the accepted point, whether a trial was accepted, the merit there). On acceptance
+    accepted (the usual case), the next Newton iteration reuses that assembly instead of redoing it;
+    with ``gradient_only`` the next iteration needs the gradient there only (it takes K_n).
+    Returns (accepted step fraction, beam energy there, whether grad (and, without gradient_only,
+    band)/nm/mm hold the beam terms at the accepted point, whether a trial was accepted, the merit
+    there). On acceptance
     dxw/dthb/dthw hold the increments and kdq = K_n dq at the accepted point. Work arrays grad,
     band, nm, mm, dxw, dthb, dthw, tmp, kdq are overwritten.
     """
@@ -356,7 +419,7 @@ def _line_search(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
         if phi <= phi0 + 1e-4 * step * slope or abs(phi - phi0) <= 1e-13 * abs(phi0) + 1e-18:
             p[:, :] = p_try
             R[:, :, :] = R_try
-            assembled = mode > 0
+            assembled = mode > 0 or gradient_only
             # the merit summed as the next iteration sums it (beam + contact, then the rest)
             return step, e_try, assembled, True, e_try + c_try + m_try
         step *= 0.5

@@ -141,6 +141,13 @@ class _SolverSettings:
     max_backtracks: int = 20  # line-search halvings per iteration
     kappa_factor: float = 1e-4  # barrier stiffness / max translational diagonal of the tangent
     max_speed: float = 100.0  # m/s, above which a step is declared diverged
+    # dynamics: while the iterate stays this close (m) to the step's first one, its iterations take
+    # the beam tangent K_n assembled there (the trial points assemble the gradient only); 0: never
+    freeze_distance: float = 5e-5
+    # dynamics, in a calm step (see freeze_distance): after a full step below this many tolerances,
+    # the next increment is first tried with the last iteration's factor (a chord step), which ends
+    # the solve if below a tenth of the tolerance; 0: never
+    chord_below: float = 10.0
 
 
 def _as_vec(x: Any, n: int, what: str) -> np.ndarray:
@@ -527,7 +534,7 @@ class Simulation:
                           self.friction, st.kappa_factor, self.barrier_distance, eps,
                           st.max_iter, st.tol_x, st.tol_r, st.max_rot_step,
                           st.max_dx_step if (self.vessel is not None and not static) else math.inf,
-                          st.max_backtracks,
+                          st.max_backtracks, st.freeze_distance, st.chord_below,
                           ws.grad, ws.band, ws.kn, ws.chol, ws.dq, ws.tmp,
                           ws.nm, ws.mm, ws.dxw, ws.dthb, ws.dthw, ws.resid, ws.info)
         if not ok or not g.is_finite():

@@ -2,6 +2,7 @@
 gripper commands, determinism and divergence handling."""
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 
@@ -163,3 +164,32 @@ def test_pre_shaped_tip_rest_shape_is_stress_free():
     t = sim.node_quaternions()[-1]
     # the tip tangent turned by 90 deg about the material z axis
     assert t == pytest.approx([0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4)], abs=1e-9)
+
+
+def test_the_newton_economies_change_a_step_by_less_than_its_tolerance():
+    """The frozen beam tangent and the chord test of the last increment (sim_core.integrator) end a
+    step where the full Newton iteration ends it, to within its tolerance: from the same states
+    along the insertion into `curved` (the first 750 steps with contacts, up to ~90 of them, snaps
+    and sub-stepped steps included), one step with them and one without differ by less than
+    2 tol_x per solve at every node (each ends within ~tol_x of the exact solution; a sub-stepped
+    step adds its sub-steps' errors), and by less than 20 mN in the base force. They are engaged:
+    some steps do differ."""
+    sim = Simulation.from_scene(None)
+    sim.set_auto_insertion(0.05)
+    sim.step(850)  # the tip has just reached the first bend's wall
+    tol = sim.settings.tol_x
+    shared = {id(sim.vessel): sim.vessel}  # the vessel is read-only: not copied
+    diffs = []
+    for _ in range(30):
+        with_, without = copy.deepcopy(sim, dict(shared)), copy.deepcopy(sim, dict(shared))
+        without.settings = dataclasses.replace(without.settings, freeze_distance=0.0, chord_below=0.0)
+        with_.step()
+        without.step()
+        solves = max(with_.stats.substeps, without.stats.substeps)
+        dp = np.abs(with_.node_positions() - without.node_positions()).max()
+        df = np.abs(with_.base_wrench()[0] - without.base_wrench()[0]).max()
+        diffs.append(dp)
+        assert dp < 2.0 * tol * solves
+        assert df < 0.02
+        sim.step(25)
+    assert max(diffs) > 0.0
