@@ -24,6 +24,8 @@ on a shared virtual machine this floor can exceed the latency target by itself.
 launcher, the C client) used over the measured window, from ``/proc``, as a fraction of one core:
 on a machine the stack saturates, it says which process takes the cores.
 
+``service_status`` is each service's last ``ServiceStatus`` (loop rate and its own figures).
+
 ``--hops`` also subscribes to every topic of the chain and reports, per topic, the age of the
 device sample a message descends from when it was published (``stamp_ns - trace_ns``; all stamps
 are CLOCK_MONOTONIC of this host): where along the chain the latency accumulates. The extra
@@ -194,7 +196,8 @@ def main() -> int:
     try:
         wait_for(err, "all services alive", up, 300)
         session = open_session(connect=[(tmp / "run" / "endpoint").read_text().strip()])
-        subs = {name: Subscriber(session, keys.status(sim_id, name), ServiceStatus) for name in ("gateway", "physics")}
+        subs = {name: Subscriber(session, keys.status(sim_id, name), ServiceStatus)
+                for name in ("gateway", "physics", "kinematics", "forces")}
         hops = {}
         if args.hops:
             hops = {h: Subscriber(session, keys.topic(sim_id, *h.split("/")), keys.TOPIC_TYPES[h], keep=200_000)
@@ -216,6 +219,9 @@ def main() -> int:
         shares = cpu_shares(cpu0, cpu_by_process(pids), time.monotonic() - t0)
         physics = [m for m in subs["physics"].drain() if m.state == "running"]
         gateway = subs["gateway"].latest
+        # each service's own figures at the end (loop rate, per-topic counts, IK time, ...)
+        statuses = {name: {"rate_hz": round(m.rate_hz, 1), **{k: round(v, 3) for k, v in m.info.items()}}
+                    for name, sub in subs.items() if (m := sub.latest) is not None}
         hop_figures = {h: hop_ages(sub.drain()) for h, sub in hops.items()}
         session.close()
     finally:
@@ -244,6 +250,7 @@ def main() -> int:
         "targets": {"e2e_latency_ms_p99": 5.0, "physics_real_time_factor": 1.0},
         "cpu_share_of_one_core": shares,
         "machine_floor_before_start": floor,
+        "service_status": statuses,
     }
     if args.hops:
         result["sample_age_at_publication"] = hop_figures
