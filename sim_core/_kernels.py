@@ -512,11 +512,12 @@ def band_cholesky(band, start, block=0):
             return False
         d = math.sqrt(d)
         band[j, 0] = d
+        inv = 1.0 / d  # one division per column (a multiply per entry below it)
         m = min(bw, N - 1 - j)
         if block > 0:
             m = min(m, 2 * block - 1 - j % block)
         for t in range(1, m + 1):
-            v = band[j + t, t] / d
+            v = band[j + t, t] * inv
             band[j + t, t] = v
             col[t] = v
         for t in range(1, m + 1):
@@ -577,9 +578,9 @@ def node_cholesky(band, start_node):
                 for b in range(6):
                     Ct[b, a] = band[r0 + a, 6 + a - b]  # C transposed: the inner loops run along rows
             for b in range(6):  # C = B L_{i-1}^-T, column by column (right-looking)
-                d = Lp[b, b]
+                inv = 1.0 / Lp[b, b]
                 for a in range(6):
-                    Ct[b, a] /= d
+                    Ct[b, a] *= inv
                 for u in range(b + 1, 6):
                     lu = Lp[u, b]
                     for a in range(6):
@@ -598,8 +599,9 @@ def node_cholesky(band, start_node):
                 return False
             d = math.sqrt(d)
             D[b, b] = d
+            inv = 1.0 / d
             for t in range(b + 1, 6):
-                D[t, b] /= d
+                D[t, b] *= inv
             for t in range(b + 1, 6):
                 ltb = D[t, b]
                 for u in range(b + 1, t + 1):
