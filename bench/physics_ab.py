@@ -15,34 +15,14 @@ settings (numbers only). With none, B = A: the ratio of an A/A run (~1) is the n
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import time
 
 import numpy as np
 
+from _overrides import apply_override  # bench/, the script's directory, is on sys.path
 from sim_core import Simulation, load_kernels
-
-
-def _override(sim: Simulation, spec: str) -> None:
-    name, sep, value = spec.partition("=")
-    if not sep:
-        raise SystemExit(f"physics_ab: override {spec!r}: expected name=value")
-    try:
-        number = float(value)
-    except ValueError:
-        raise SystemExit(f"physics_ab: override {spec!r}: the value must be a number") from None
-    if name.startswith("settings."):
-        field = name.removeprefix("settings.")
-        if field not in {f.name for f in dataclasses.fields(sim.settings)}:
-            raise SystemExit(f"physics_ab: no solver setting {field!r}")
-        kind = type(getattr(sim.settings, field))
-        sim.settings = dataclasses.replace(sim.settings, **{field: kind(number)})
-    elif hasattr(sim, name) and isinstance(getattr(sim, name), (int, float)):
-        setattr(sim, name, type(getattr(sim, name))(number))
-    else:
-        raise SystemExit(f"physics_ab: Simulation has no numeric attribute {name!r}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     load_kernels()  # every cached kernel loaded before any timing
     a, b = Simulation.from_scene(None), Simulation.from_scene(None)
     for spec in args.overrides:
-        _override(b, spec)
+        apply_override(b, spec, "physics_ab")
     for sim in (a, b):
         sim.reset()
         sim.set_auto_insertion(0.05)

@@ -9,6 +9,10 @@ tip force (contacts on the last three nodes, as the demo's summary), the largest
 sub-stepped steps. Run:
 
     .venv/bin/python bench/replay_spread.py out/demo-*/run.mcap [--copies 4] [--eps 1e-10]
+                                            [--set settings.chord_below=0 ...]
+
+``--set NAME=VALUE`` (repeatable) applies to every copy, as `physics_ab.py`'s overrides: a
+`Simulation` attribute or ``settings.<field>`` of its solver settings (numbers only).
 """
 from __future__ import annotations
 
@@ -19,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from _overrides import apply_override  # bench/, the script's directory, is on sys.path
 from protocol import GripperPose
 from services._viewer_mcap import RecordingError, read_messages
 from sim_core import Simulation, load_kernels
@@ -29,6 +34,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("recording", type=Path, help="an MCAP written by `cathlab up --record` / `make demo`")
     ap.add_argument("--copies", type=int, default=4, help="perturbed copies per guess (default 4)")
     ap.add_argument("--eps", type=float, default=1e-10, help="displacement step between copies, m (default 1e-10)")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="overrides",
+                    help="override for every copy: a Simulation attribute or settings.<field> (repeatable)")
     args = ap.parse_args(argv)
     if args.copies < 1:
         raise SystemExit("replay_spread: --copies must be >= 1")
@@ -47,6 +54,8 @@ def main(argv: list[str] | None = None) -> int:
             sim = Simulation.from_scene(None)
             sim.reset()
             sim.guess_follows_gripper = follow
+            for spec in args.overrides:
+                apply_override(sim, spec, "replay_spread")
             sim.state.p[min(50, sim.params.n_nodes - 1), 1] += i * args.eps
             runs.append({"guess_follows_gripper": follow, "displacement_m": i * args.eps, "sim": sim,
                          "max_tip_force_N": 0.0, "max_base_force_N": 0.0, "substepped_steps": 0})
@@ -67,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     for run in runs:
         del run["sim"]
     print(json.dumps({"benchmark": "replay_spread", "recording": str(args.recording), "steps": len(poses),
-                      "runs": runs}, indent=1))
+                      "overrides": args.overrides, "runs": runs}, indent=1))
     return 0
 
 
