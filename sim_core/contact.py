@@ -154,6 +154,7 @@ def contact_terms(elem, s, nrm, t1, t2, gap0, off, lam_lag, kap_c, radius, mu, k
     """
     k = elem.shape[0]
     rows = np.empty((3, 12))
+    hr, ht1, ht2 = np.empty(12), np.empty(12), np.empty(12)
     dp = np.empty(3)
     phi = 0.0
     for c in range(k):
@@ -205,12 +206,16 @@ def contact_terms(elem, s, nrm, t1, t2, gap0, off, lam_lag, kap_c, radius, mu, k
             h11 += d * e1 * e1
             h22 += d * e2 * e2
             h12 = d * e1 * e2
+        # hn r0 r0^T + [r1 r2] [[h11, h12], [h12, h22]] [r1 r2]^T = r0 (hn r0)^T + r1 ht1^T + r2 ht2^T
+        # with ht1 = h11 r1 + h12 r2, ht2 = h12 r1 + h22 r2: three products per entry instead of seven
         for a in range(12):
+            hr[a] = hn * rows[0, a]
+            ht1[a] = h11 * rows[1, a] + h12 * rows[2, a]
+            ht2[a] = h12 * rows[1, a] + h22 * rows[2, a]
+        for a in range(12):
+            r0a, r1a, r2a = rows[0, a], rows[1, a], rows[2, a]
             for bb in range(a + 1):
-                v = (hn * rows[0, a] * rows[0, bb] + h11 * rows[1, a] * rows[1, bb]
-                     + h22 * rows[2, a] * rows[2, bb]
-                     + h12 * (rows[1, a] * rows[2, bb] + rows[2, a] * rows[1, bb]))
-                band[o + a, a - bb] += v
+                band[o + a, a - bb] += r0a * hr[bb] + r1a * ht1[bb] + r2a * ht2[bb]
     return phi
 
 
