@@ -104,14 +104,24 @@ def quat_to_mat(q: np.ndarray, R: np.ndarray) -> None:
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _quat_log(x, y, z, w):
+    """log of a unit quaternion with w >= 0: (f, s2, s, th) with log = f (x, y, z), s2 = s^2,
+    s = |(x, y, z)| = sin th and th = atan2(s, w) = |log| / 2 (so cos th = w)."""
+    s2 = x * x + y * y + z * z
+    s = math.sqrt(s2)
+    th = math.atan2(s, w)
+    if s < 1e-9:
+        f = 2.0 / w * (1.0 - s2 / (3.0 * w * w))
+    else:
+        f = 2.0 * th / s
+    return f, s2, s, th
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def so3_log(R: np.ndarray, out: np.ndarray) -> None:
     """out = log(R) as a rotation vector (rad), |out| <= pi; robust near 0 and pi via the quaternion."""
     x, y, z, w = _quat_of(R)
-    s = math.sqrt(x * x + y * y + z * z)
-    if s < 1e-9:
-        f = 2.0 / w * (1.0 - s * s / (3.0 * w * w))
-    else:
-        f = 2.0 * math.atan2(s, w) / s
+    f = _quat_log(x, y, z, w)[0]
     out[0] = f * x
     out[1] = f * y
     out[2] = f * z
@@ -200,13 +210,7 @@ def element_strains(pi, Ri, pj, Rj, l0, gam, kap, Re, S, V):
     # sin th = s = |(x, y, z)| and cos th = w, so exp(psi / 2), Jr(psi / 2) and Jr^-1(psi) below
     # need no further trigonometric call (the half-angle identities of so3_exp / so3_jr / so3_jr_inv)
     x, y, z, w = _quat_of(Q)
-    s2 = x * x + y * y + z * z
-    s = math.sqrt(s2)
-    th = math.atan2(s, w)
-    if s < 1e-9:
-        f = 2.0 / w * (1.0 - s2 / (3.0 * w * w))
-    else:
-        f = 2.0 * th / s
+    f, s2, s, th = _quat_log(x, y, z, w)
     psi[0] = f * x
     psi[1] = f * y
     psi[2] = f * z

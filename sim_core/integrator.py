@@ -220,6 +220,24 @@ def _step_size(dq, n, max_rot_step, max_dx_step):
     return xmax, rmax, scale
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _increment(resid, chol, dq, n, max_rot_step, max_dx_step):
+    """The Newton increment dq = -A^-1 resid on the free rows (chol: the factor of A), and its
+    largest translation, rotation and capping factor (`_step_size`)."""
+    for r in range(dq.shape[0]):
+        dq[r] = -resid[r] if r >= 6 else 0.0
+    K.node_solve(chol, 1, dq)
+    return _step_size(dq, n, max_rot_step, max_dx_step)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _failed(info, it):
+    """Record a solve that stopped at iteration ``it`` without converging; returns False."""
+    info[0] = it + 1
+    info[1] = 0.0
+    return False
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
                  dt, alpha, beta, static, hmode,
@@ -269,13 +287,8 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
             phi_c = contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa,
                                   ghat, eps, R, dxw, dthw, resid, band, False, c_force)
             if not phi_c < math.inf:
-                info[0] = it + 1
-                info[1] = 0.0
-                return False
-            for r in range(N):
-                dq[r] = -resid[r] if r >= 6 else 0.0
-            K.node_solve(chol, 1, dq)
-            xmax, rmax, scale = _step_size(dq, n, max_rot_step, max_dx_step)
+                return _failed(info, it)
+            xmax, rmax, scale = _increment(resid, chol, dq, n, max_rot_step, max_dx_step)
             if scale == 1.0 and xmax < 0.1 * tol_x and rmax < 0.1 * tol_r and max_feasible_step(
                     c_elem, c_s, c_n, c_gap, c_off, radius, dxw, dthw, dq) == 1.0:
                 K.update_configuration(p, R, dq, 1)
@@ -296,17 +309,10 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
             phi_c = contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa,
                                   ghat, eps, R, dxw, dthw, resid, band, True, c_force)
             if not phi_c < math.inf:
-                info[0] = it + 1
-                info[1] = 0.0
-                return False
+                return _failed(info, it)
         if not _factor_sym(band, chol, 1e-9 * dmax):
-            info[0] = it + 1
-            info[1] = 0.0
-            return False
-        for r in range(N):
-            dq[r] = -resid[r] if r >= 6 else 0.0
-        K.node_solve(chol, 1, dq)
-        xmax, rmax, scale = _step_size(dq, n, max_rot_step, max_dx_step)
+            return _failed(info, it)
+        xmax, rmax, scale = _increment(resid, chol, dq, n, max_rot_step, max_dx_step)
         if not (rmax < 1e30 and xmax < 1e30):
             info[0] = it + 1
             return False
