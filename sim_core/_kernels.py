@@ -81,6 +81,28 @@ def _quat_of(R):
     return x / nrm, y / nrm, z / nrm, w / nrm
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _quat_of9(r00, r01, r02, r10, r11, r12, r20, r21, r22):
+    """`_quat_of` of the matrix given by its nine entries (row-major)."""
+    tr = r00 + r11 + r22
+    if tr > 0.0:
+        s = math.sqrt(tr + 1.0) * 2.0
+        w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
+    elif r00 > r11 and r00 > r22:
+        s = math.sqrt(1.0 + r00 - r11 - r22) * 2.0
+        w, x, y, z = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
+    elif r11 > r22:
+        s = math.sqrt(1.0 + r11 - r00 - r22) * 2.0
+        w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
+    else:
+        s = math.sqrt(1.0 + r22 - r00 - r11) * 2.0
+        w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    nrm = math.sqrt(w * w + x * x + y * y + z * z)
+    return x / nrm, y / nrm, z / nrm, w / nrm
+
+
 @njit(cache=True, error_model="numpy")
 def mat_to_quat(R: np.ndarray, q: np.ndarray) -> None:
     """Rotation matrix -> unit quaternion q = (x, y, z, w) with w >= 0."""
@@ -331,6 +353,119 @@ def element_terms(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, g, He, nm, mm, want_h,
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _element_gradient_into(p, R, e, l0, Cg, Ck, gam0, kap0, grad, nm_out, mm_out):
+    """`element_terms` without the tangent, on scalars: the energy (J) of element e (nodes e, e + 1),
+    its gradient added into grad[6 e : 6 e + 12] and its stress resultants written to nm_out[e],
+    mm_out[e].
+
+    The rotation rows come as vector products instead of through the Jacobian blocks Ji, Jj (which
+    only the tangent needs): with w = nm x u and v = Jr(psi / 2)^T w,
+    Ji^T w - Jri mm = H w - Jri (v / 2 + mm) and Jj^T w + Jri^T mm = Jri^T (v / 2 + mm), since
+    Ji = H^T - Jrh Jri^T / 2 and Jj = Jrh Jri / 2. The same quantities as `element_terms`, summed in
+    another order (agreement to rounding, see tests/sim_core/test_beam_element.py); no scratch
+    arrays, so the compiler keeps them in registers (the line search's assembly, 39 -> ~15 us).
+    """
+    j = e + 1
+    # Q = Ri^T Rj
+    q00 = R[e, 0, 0] * R[j, 0, 0] + R[e, 1, 0] * R[j, 1, 0] + R[e, 2, 0] * R[j, 2, 0]
+    q01 = R[e, 0, 0] * R[j, 0, 1] + R[e, 1, 0] * R[j, 1, 1] + R[e, 2, 0] * R[j, 2, 1]
+    q02 = R[e, 0, 0] * R[j, 0, 2] + R[e, 1, 0] * R[j, 1, 2] + R[e, 2, 0] * R[j, 2, 2]
+    q10 = R[e, 0, 1] * R[j, 0, 0] + R[e, 1, 1] * R[j, 1, 0] + R[e, 2, 1] * R[j, 2, 0]
+    q11 = R[e, 0, 1] * R[j, 0, 1] + R[e, 1, 1] * R[j, 1, 1] + R[e, 2, 1] * R[j, 2, 1]
+    q12 = R[e, 0, 1] * R[j, 0, 2] + R[e, 1, 1] * R[j, 1, 2] + R[e, 2, 1] * R[j, 2, 2]
+    q20 = R[e, 0, 2] * R[j, 0, 0] + R[e, 1, 2] * R[j, 1, 0] + R[e, 2, 2] * R[j, 2, 0]
+    q21 = R[e, 0, 2] * R[j, 0, 1] + R[e, 1, 2] * R[j, 1, 1] + R[e, 2, 2] * R[j, 2, 1]
+    q22 = R[e, 0, 2] * R[j, 0, 2] + R[e, 1, 2] * R[j, 1, 2] + R[e, 2, 2] * R[j, 2, 2]
+    x, y, z, w = _quat_of9(q00, q01, q02, q10, q11, q12, q20, q21, q22)
+    f, s2, s, th = _quat_log(x, y, z, w)
+    px, py, pz = f * x, f * y, f * z  # psi
+    hx, hy, hz = 0.5 * px, 0.5 * py, 0.5 * pz  # psi / 2
+    th2 = hx * hx + hy * hy + hz * hz
+    if th2 < 1e-12:
+        ea = 1.0 - th2 / 6.0
+        eb = 0.5 - th2 / 24.0
+    else:
+        ea = s / th
+        eb = s2 / ((1.0 + w) * th2)
+    # H = exp(psi / 2) = I + ea [h]x + eb (h h^T - th2 I)
+    d = 1.0 - eb * th2
+    h00, h11, h22 = d + eb * hx * hx, d + eb * hy * hy, d + eb * hz * hz
+    h01, h10 = eb * hx * hy - ea * hz, eb * hx * hy + ea * hz
+    h02, h20 = eb * hx * hz + ea * hy, eb * hx * hz - ea * hy
+    h12, h21 = eb * hy * hz - ea * hx, eb * hy * hz + ea * hx
+    # Re = Ri H (row r of Ri times column c of H)
+    r00 = R[e, 0, 0] * h00 + R[e, 0, 1] * h10 + R[e, 0, 2] * h20
+    r01 = R[e, 0, 0] * h01 + R[e, 0, 1] * h11 + R[e, 0, 2] * h21
+    r02 = R[e, 0, 0] * h02 + R[e, 0, 1] * h12 + R[e, 0, 2] * h22
+    r10 = R[e, 1, 0] * h00 + R[e, 1, 1] * h10 + R[e, 1, 2] * h20
+    r11 = R[e, 1, 0] * h01 + R[e, 1, 1] * h11 + R[e, 1, 2] * h21
+    r12 = R[e, 1, 0] * h02 + R[e, 1, 1] * h12 + R[e, 1, 2] * h22
+    r20 = R[e, 2, 0] * h00 + R[e, 2, 1] * h10 + R[e, 2, 2] * h20
+    r21 = R[e, 2, 0] * h01 + R[e, 2, 1] * h11 + R[e, 2, 2] * h21
+    r22 = R[e, 2, 0] * h02 + R[e, 2, 1] * h12 + R[e, 2, 2] * h22
+    d0, d1, d2 = p[j, 0] - p[e, 0], p[j, 1] - p[e, 1], p[j, 2] - p[e, 2]
+    u0 = r00 * d0 + r10 * d1 + r20 * d2
+    u1 = r01 * d0 + r11 * d1 + r21 * d2
+    u2 = r02 * d0 + r12 * d1 + r22 * d2
+    g0, g1, g2 = u0 / l0 - 1.0 - gam0[e, 0], u1 / l0 - gam0[e, 1], u2 / l0 - gam0[e, 2]
+    k0, k1, k2 = px / l0 - kap0[e, 0], py / l0 - kap0[e, 1], pz / l0 - kap0[e, 2]
+    n0, n1, n2 = Cg[0] * g0, Cg[1] * g1, Cg[2] * g2
+    m0, m1, m2 = Ck[0] * k0, Ck[1] * k1, Ck[2] * k2
+    energy = 0.5 * l0 * (n0 * g0 + m0 * k0) + 0.5 * l0 * (n1 * g1 + m1 * k1) + 0.5 * l0 * (n2 * g2 + m2 * k2)
+    nm_out[e, 0], nm_out[e, 1], nm_out[e, 2] = n0, n1, n2
+    mm_out[e, 0], mm_out[e, 1], mm_out[e, 2] = m0, m1, m2
+    # translations: -Re nm at node i, +Re nm at node j
+    f0 = r00 * n0 + r01 * n1 + r02 * n2
+    f1 = r10 * n0 + r11 * n1 + r12 * n2
+    f2 = r20 * n0 + r21 * n1 + r22 * n2
+    # w = nm x u
+    w0 = n1 * u2 - n2 * u1
+    w1 = n2 * u0 - n0 * u2
+    w2 = n0 * u1 - n1 * u0
+    # v = Jr(h)^T w = w + ja h x w + jb (h (h . w) - th2 w)
+    if th2 < 1e-8:
+        ja = 0.5 - th2 / 24.0
+        jb = 1.0 / 6.0 - th2 / 120.0
+    else:
+        ja = eb
+        jb = (th - s) / (th2 * th)
+    hw = hx * w0 + hy * w1 + hz * w2
+    v0 = w0 + ja * (hy * w2 - hz * w1) + jb * (hx * hw - th2 * w0)
+    v1 = w1 + ja * (hz * w0 - hx * w2) + jb * (hy * hw - th2 * w1)
+    v2 = w2 + ja * (hx * w1 - hy * w0) + jb * (hz * hw - th2 * w2)
+    # z = v / 2 + mm; Jri z = z + psi x z / 2 + c (psi (psi . z) - t2 z), Jri^T z with - psi x z / 2
+    z0, z1, z2 = 0.5 * v0 + m0, 0.5 * v1 + m1, 0.5 * v2 + m2
+    t2 = 4.0 * th2
+    if t2 < 1e-6:
+        c = 1.0 / 12.0 + t2 / 720.0
+    else:
+        c = 1.0 / t2 - w / (4.0 * th * s)
+    pzd = px * z0 + py * z1 + pz * z2
+    a0 = z0 + c * (px * pzd - t2 * z0)
+    a1 = z1 + c * (py * pzd - t2 * z1)
+    a2 = z2 + c * (pz * pzd - t2 * z2)
+    x0, x1, x2 = 0.5 * (py * z2 - pz * z1), 0.5 * (pz * z0 - px * z2), 0.5 * (px * z1 - py * z0)
+    # H w
+    b0 = h00 * w0 + h01 * w1 + h02 * w2
+    b1 = h10 * w0 + h11 * w1 + h12 * w2
+    b2 = h20 * w0 + h21 * w1 + h22 * w2
+    o = 6 * e
+    grad[o] -= f0
+    grad[o + 1] -= f1
+    grad[o + 2] -= f2
+    grad[o + 3] += b0 - (a0 + x0)
+    grad[o + 4] += b1 - (a1 + x1)
+    grad[o + 5] += b2 - (a2 + x2)
+    grad[o + 6] += f0
+    grad[o + 7] += f1
+    grad[o + 8] += f2
+    grad[o + 9] += a0 - x0
+    grad[o + 10] += a1 - x1
+    grad[o + 11] += a2 - x2
+    return energy
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _add_geometric_stiffness(nm, Re, Ji, Jj, u, He, G, Sm):
     """Stress (geometric) part of the tangent, from the variation of the frames under the force nm:
     K_geo = -D^T B A + A^T B D + A^T sym(B [u]x) A, with B = [nm]x, A = d phi_e / dq (3x12, rotation
@@ -465,8 +600,12 @@ def assemble_beam(p, R, l0, Cg, Ck, gam0, kap0, grad, band, nm_out, mm_out, mode
     """
     n = p.shape[0]
     grad[:] = 0.0
-    if mode > 0:
-        band[:, :] = 0.0
+    if mode == 0:
+        energy = 0.0
+        for e in range(n - 1):
+            energy += _element_gradient_into(p, R, e, l0, Cg, Ck, gam0, kap0, grad, nm_out, mm_out)
+        return energy
+    band[:, :] = 0.0
     g = np.empty(12)
     He = np.empty((12, 12))
     nm = np.empty(3)
@@ -484,10 +623,9 @@ def assemble_beam(p, R, l0, Cg, Ck, gam0, kap0, grad, band, nm_out, mm_out, mode
             mm_out[e, k] = mm[k]
         if mode == 2:
             element_fd_hessian(p[e], R[e], p[e + 1], R[e + 1], l0, Cg, Ck, gam0[e], kap0[e], He)
-        if mode > 0:
-            for a in range(12):
-                for b in range(a + 1):
-                    band[o + a, a - b] += He[a, b]
+        for a in range(12):
+            for b in range(a + 1):
+                band[o + a, a - b] += He[a, b]
     return energy
 
 
