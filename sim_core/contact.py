@@ -156,6 +156,7 @@ def contact_terms(elem, s, nrm, t1, t2, gap0, off, lam_lag, kap_c, radius, mu, k
     rows = np.empty((3, 12))
     hr, ht1, ht2 = np.empty(12), np.empty(12), np.empty(12)
     dp = np.empty(3)
+    fw = np.empty(3)
     phi = 0.0
     for c in range(k):
         i = elem[c]
@@ -186,14 +187,19 @@ def contact_terms(elem, s, nrm, t1, t2, gap0, off, lam_lag, kap_c, radius, mu, k
         force_out[c, 2] = ft2
         if fn == 0.0 and cf == 0.0:
             continue
+        o = 6 * i
+        # the rows are linear in their direction: the residual takes the row of the total force
+        # F = fn n + ft1 t1 + ft2 t2 (one row instead of three weighted ones)
+        for a in range(3):
+            fw[a] = fn * n[a] + ft1 * t1[c, a] + ft2 * t2[c, a]
+        _rows(R, i, j, sc, fw, n, radius, hr)
+        for a in range(12):
+            resid[o + a] -= hr[a]
+        if not assemble:
+            continue
         _rows(R, i, j, sc, n, n, radius, rows[0])
         _rows(R, i, j, sc, t1[c], n, radius, rows[1])
         _rows(R, i, j, sc, t2[c], n, radius, rows[2])
-        o = 6 * i
-        for a in range(12):
-            resid[o + a] -= rows[0, a] * fn + rows[1, a] * ft1 + rows[2, a] * ft2
-        if not assemble:
-            continue
         hn = kc * ddb
         # friction Hessian cf [f1' e e^T + f1/y (I - e e^T)], e = u/|u|
         h11 = cf * fy
