@@ -24,7 +24,7 @@ from sim_core.analytic_vessels import _sheath_capsules
 from sim_core.contact import _tangent_basis
 
 __all__ = ["capsule_rows", "behind_inlet", "skin_update", "select_rows", "neighbour_probes",
-           "plan_row_queries", "store_row_answers", "answer_mesh_rows", "mesh_neighbour_planes", "detect_mesh", "unique_probe_rows", "expand_probe_rows", "neighbour_planes", "plane_gaps", "append_planes", "predictor_closes_gap", "accumulate_slots",
+           "plan_row_queries", "store_row_answers", "answer_mesh_rows", "mesh_neighbour_planes", "detect_mesh", "unique_probe_rows", "expand_probe_rows", "neighbour_planes", "plane_gaps", "append_planes", "predictor_closes_gap", "any_below", "accumulate_slots",
            "active_contacts", "step_motion"]
 
 
@@ -525,11 +525,24 @@ def step_motion(p, p_before, dth, radius):
 
 
 @njit(cache=True, error_model="numpy")
+def any_below(x, limit):
+    """True if an entry of x is below ``limit`` (NaN is not)."""
+    for i in range(x.shape[0]):
+        if x[i] < limit:
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
 def accumulate_slots(out, sub, force):
-    """out[:] = 0, then the normal force (force[:, 0]) of every constraint summed into its slot."""
+    """out[:] = 0, then the normal force (force[:, 0]) of every constraint summed into its slot.
+    Returns the number of constraints with a positive normal force (the active contacts)."""
     out[:] = 0.0
+    active = 0
     for c in range(sub.shape[0]):
         out[sub[c]] += force[c, 0]
+        active += force[c, 0] > 0.0
+    return active
 
 
 @njit(cache=True, error_model="numpy")

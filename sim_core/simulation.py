@@ -320,8 +320,10 @@ class Simulation:
         self._lag_normal = np.zeros(2 * (self.model.n - 1) * self.subdivisions + 1)
         self._skin = None
         self._base_wrench = (np.zeros(3), np.zeros(3))
+        self._wrench_src = (np.zeros(6), np.eye(3))
         self._no_contacts = self._empty_contacts()
         self._contacts = self._no_contacts
+        self._contact_src = None
         self._internal = np.zeros((self.model.n - 1, 6))
         self.stats = StepStats()
         self._detect()
@@ -411,9 +413,9 @@ class Simulation:
                 self._advance()
                 self._detect()
                 c = self._cset
-                deep = np.nonzero(c.gap0 < -PENETRATION_RETRY_M)[0] if c.size else np.zeros(0, np.int64)
-                if deep.size == 0 or attempt == MAX_PLANE_RETRIES:
+                if attempt == MAX_PLANE_RETRIES or not DK.any_below(c.gap0, -PENETRATION_RETRY_M):
                     return
+                deep = np.nonzero(c.gap0 < -PENETRATION_RETRY_M)[0]
                 pin = (c.elem[deep], c.s[deep], c.point[deep], c.normal[deep], c.sub[deep])
                 self._pinned = pin if self._pinned is None else tuple(
                     np.concatenate([a, b]) for a, b in zip(self._pinned, pin))
@@ -559,11 +561,18 @@ class Simulation:
 
     def _commit_outputs(self) -> None:
         ws, c, s = self._ws, self._cset, self.state
-        self._base_wrench = (ws.resid[0:3].copy(), s.R[0] @ ws.resid[3:6])
+        # the wrench's torque (world) and the active contacts are made when first asked for (a
+        # step's outputs are mostly not read: ~25 us a contact step): their sources are kept
+        self._wrench_src = (ws.resid[0:6].copy(), s.R[0].copy())
+        self._base_wrench = None
         self._internal = None  # element stresses: computed on demand at the committed state
-        DK.accumulate_slots(self._lag_normal, c.sub, c.force)  # the sub-capsule's total over its planes
-        self._contacts = self._make_contacts()
-        self.stats.active_contacts = len(self._contacts)
+        # the sub-capsule's total over its planes; the number of constraints carrying a force
+        active = DK.accumulate_slots(self._lag_normal, c.sub, c.force)
+        # the constraint arrays are replaced, not written, by the next detection; the forces are
+        # written by any later solve of this set (a rejected one too): a copy
+        self._contact_src = (c, c.force.copy()) if active else None
+        self._contacts = None
+        self.stats.active_contacts = active
         self.stats.constraints = c.size
         self.stats.solver_iterations = int(ws.info[0])
         self.stats.converged = bool(ws.info[1])
@@ -850,11 +859,15 @@ class Simulation:
         return Contacts(np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0), z3, z3.copy(),
                         z3.copy(), np.zeros(0), z3.copy())
 
-    def _make_contacts(self) -> Contacts:
-        c = self._cset
-        if c.size == 0:
-            return self._no_contacts  # never mutated: contacts() hands out copies
-        return Contacts(*DK.active_contacts(c.elem, c.s, c.point, c.normal, c.t1, c.t2, c.force))
+    def _active_contacts(self) -> Contacts:
+        """The last committed solve's active contacts (made at the first call after it)."""
+        if self._contacts is None:
+            if self._contact_src is None:
+                self._contacts = self._no_contacts  # never mutated: contacts() hands out copies
+            else:
+                c, force = self._contact_src
+                self._contacts = Contacts(*DK.active_contacts(c.elem, c.s, c.point, c.normal, c.t1, c.t2, force))
+        return self._contacts
 
     def node_positions(self) -> np.ndarray:
         """(n, 3) m, world frame; node 0 is at the gripper."""
@@ -881,15 +894,18 @@ class Simulation:
 
     def contacts(self) -> Contacts:
         """Active contacts of the last step (fresh arrays), forces on the catheter (N)."""
-        c = self._contacts
+        c = self._active_contacts()
         return Contacts(*(np.array(getattr(c, f)) for f in Contacts.__dataclass_fields__))
 
     def node_contact_forces(self) -> np.ndarray:
         """Contact forces grouped per node (the study's ordered list), (n, 3) N, world frame."""
-        return self._contacts.per_node(self.model.n)
+        return self._active_contacts().per_node(self.model.n)
 
     def base_wrench(self) -> tuple[np.ndarray, np.ndarray]:
         """(force (3,) N, torque (3,) N m about the gripper point): gripper on catheter, world frame."""
+        if self._base_wrench is None:
+            r, R0 = self._wrench_src
+            self._base_wrench = (r[0:3].copy(), R0 @ r[3:6])
         return self._base_wrench[0].copy(), self._base_wrench[1].copy()
 
     def internal_forces(self) -> np.ndarray:
