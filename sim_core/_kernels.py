@@ -62,23 +62,7 @@ def so3_exp(v: np.ndarray, out: np.ndarray) -> None:
 @njit(cache=True, error_model="numpy", inline="always")
 def _quat_of(R):
     """Rotation matrix -> unit quaternion (x, y, z, w), w >= 0 (Shepperd's method), as a tuple."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    if tr > 0.0:
-        s = math.sqrt(tr + 1.0) * 2.0
-        w, x, y, z = 0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2.0
-        w, x, y, z = (R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s
-    elif R[1, 1] > R[2, 2]:
-        s = math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2.0
-        w, x, y, z = (R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s
-    else:
-        s = math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2.0
-        w, x, y, z = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s
-    if w < 0.0:
-        w, x, y, z = -w, -x, -y, -z
-    nrm = math.sqrt(w * w + x * x + y * y + z * z)
-    return x / nrm, y / nrm, z / nrm, w / nrm
+    return _quat_of9(R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -101,6 +85,20 @@ def _quat_of9(r00, r01, r02, r10, r11, r12, r20, r21, r22):
         w, x, y, z = -w, -x, -y, -z
     nrm = math.sqrt(w * w + x * x + y * y + z * z)
     return x / nrm, y / nrm, z / nrm, w / nrm
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _mtm_entries(A, B):
+    """The nine entries (row-major) of A^T B (3x3), summed as `mtm3` sums them."""
+    return (A[0, 0] * B[0, 0] + A[1, 0] * B[1, 0] + A[2, 0] * B[2, 0],
+            A[0, 0] * B[0, 1] + A[1, 0] * B[1, 1] + A[2, 0] * B[2, 1],
+            A[0, 0] * B[0, 2] + A[1, 0] * B[1, 2] + A[2, 0] * B[2, 2],
+            A[0, 1] * B[0, 0] + A[1, 1] * B[1, 0] + A[2, 1] * B[2, 0],
+            A[0, 1] * B[0, 1] + A[1, 1] * B[1, 1] + A[2, 1] * B[2, 1],
+            A[0, 1] * B[0, 2] + A[1, 1] * B[1, 2] + A[2, 1] * B[2, 2],
+            A[0, 2] * B[0, 0] + A[1, 2] * B[1, 0] + A[2, 2] * B[2, 0],
+            A[0, 2] * B[0, 1] + A[1, 2] * B[1, 1] + A[2, 2] * B[2, 1],
+            A[0, 2] * B[0, 2] + A[1, 2] * B[1, 2] + A[2, 2] * B[2, 2])
 
 
 @njit(cache=True, error_model="numpy")
@@ -366,17 +364,8 @@ def _element_gradient_into(p, R, e, l0, Cg, Ck, gam0, kap0, grad, nm_out, mm_out
     arrays, so the compiler keeps them in registers (the line search's assembly, 39 -> ~15 us).
     """
     j = e + 1
-    # Q = Ri^T Rj
-    q00 = R[e, 0, 0] * R[j, 0, 0] + R[e, 1, 0] * R[j, 1, 0] + R[e, 2, 0] * R[j, 2, 0]
-    q01 = R[e, 0, 0] * R[j, 0, 1] + R[e, 1, 0] * R[j, 1, 1] + R[e, 2, 0] * R[j, 2, 1]
-    q02 = R[e, 0, 0] * R[j, 0, 2] + R[e, 1, 0] * R[j, 1, 2] + R[e, 2, 0] * R[j, 2, 2]
-    q10 = R[e, 0, 1] * R[j, 0, 0] + R[e, 1, 1] * R[j, 1, 0] + R[e, 2, 1] * R[j, 2, 0]
-    q11 = R[e, 0, 1] * R[j, 0, 1] + R[e, 1, 1] * R[j, 1, 1] + R[e, 2, 1] * R[j, 2, 1]
-    q12 = R[e, 0, 1] * R[j, 0, 2] + R[e, 1, 1] * R[j, 1, 2] + R[e, 2, 1] * R[j, 2, 2]
-    q20 = R[e, 0, 2] * R[j, 0, 0] + R[e, 1, 2] * R[j, 1, 0] + R[e, 2, 2] * R[j, 2, 0]
-    q21 = R[e, 0, 2] * R[j, 0, 1] + R[e, 1, 2] * R[j, 1, 1] + R[e, 2, 2] * R[j, 2, 1]
-    q22 = R[e, 0, 2] * R[j, 0, 2] + R[e, 1, 2] * R[j, 1, 2] + R[e, 2, 2] * R[j, 2, 2]
-    x, y, z, w = _quat_of9(q00, q01, q02, q10, q11, q12, q20, q21, q22)
+    q = _mtm_entries(R[e], R[j])  # Q = Ri^T Rj
+    x, y, z, w = _quat_of9(q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8])
     f, s2, s, th = _quat_log(x, y, z, w)
     px, py, pz = f * x, f * y, f * z  # psi
     hx, hy, hz = 0.5 * px, 0.5 * py, 0.5 * pz  # psi / 2
@@ -515,6 +504,58 @@ def _add_geometric_stiffness(nm, Re, Ji, Jj, u, He, G, Sm):
             He[9 + a, 9 + b] += Jj[0, a] * t0 + Jj[1, a] * t1 + Jj[2, a] * t2
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _band_element_tangent(band, o, Cg, Ck, l0, nm, Re, Jri, Ji, Jj, Bi, Bj, u, G, Sm, Ti, Tj):
+    """Add the tangent of `element_terms` (material plus `_add_geometric_stiffness`) of the element
+    whose first DOF is ``o`` straight into the lower band: each entry on or below the diagonal
+    computed once, as material + geometric in the order element_terms sums them (the same bits as
+    through the full 12x12 He, without its upper triangle and copy). G, Sm, Ti, Tj: 3x3 scratch."""
+    inv = 1.0 / l0
+    b0, b1, b2 = nm[0], nm[1], nm[2]
+    for r in range(3):  # G = Re [nm]x
+        G[r, 0] = Re[r, 1] * b2 - Re[r, 2] * b1
+        G[r, 1] = -Re[r, 0] * b2 + Re[r, 2] * b0
+        G[r, 2] = Re[r, 0] * b1 - Re[r, 1] * b0
+    nu = b0 * u[0] + b1 * u[1] + b2 * u[2]
+    for r in range(3):
+        for c in range(3):
+            Sm[r, c] = 0.5 * (nm[r] * u[c] + u[r] * nm[c])
+        Sm[r, r] -= nu
+    for k in range(3):  # Ti = Sm Ji, Tj = Sm Jj
+        for b in range(3):
+            Ti[k, b] = Sm[k, 0] * Ji[0, b] + Sm[k, 1] * Ji[1, b] + Sm[k, 2] * Ji[2, b]
+            Tj[k, b] = Sm[k, 0] * Jj[0, b] + Sm[k, 1] * Jj[1, b] + Sm[k, 2] * Jj[2, b]
+    for r in range(3):
+        for c in range(3):
+            gv = inv * (Re[r, 0] * Cg[0] * Re[c, 0] + Re[r, 1] * Cg[1] * Re[c, 1] + Re[r, 2] * Cg[2] * Re[c, 2])
+            pv = inv * (Re[r, 0] * Cg[0] * Bi[0, c] + Re[r, 1] * Cg[1] * Bi[1, c] + Re[r, 2] * Cg[2] * Bi[2, c])
+            qv = inv * (Re[r, 0] * Cg[0] * Bj[0, c] + Re[r, 1] * Cg[1] * Bj[1, c] + Re[r, 2] * Cg[2] * Bj[2, c])
+            gi = G[r, 0] * Ji[0, c] + G[r, 1] * Ji[1, c] + G[r, 2] * Ji[2, c]
+            gj = G[r, 0] * Jj[0, c] + G[r, 1] * Jj[1, c] + G[r, 2] * Jj[2, c]
+            sii = 0.0
+            sjj = 0.0
+            sji = 0.0
+            for k in range(3):
+                sii += Bi[k, r] * Cg[k] * Bi[k, c] + Jri[r, k] * Ck[k] * Jri[c, k]
+                sjj += Bj[k, r] * Cg[k] * Bj[k, c] + Jri[k, r] * Ck[k] * Jri[k, c]
+                sji += Bj[k, r] * Cg[k] * Bi[k, c] - Jri[k, r] * Ck[k] * Jri[c, k]
+            # band[o + a, a - b] += He[a, b] for the lower entries (a, b) of each block
+            band[o + 6 + r, 6 + r - c] += -gv  # (xj, xi)
+            band[o + 3 + c, 3 + c - r] += -pv + gi  # (ti, xi)
+            band[o + 6 + r, 3 + r - c] += pv - gi  # (xj, ti)
+            band[o + 9 + c, 9 + c - r] += -qv + gj  # (tj, xi)
+            band[o + 9 + c, 3 + c - r] += qv - gj  # (tj, xj)
+            band[o + 9 + r, 6 + r - c] += inv * sji + (Ti[0, c] * Jj[0, r] + Ti[1, c] * Jj[1, r]
+                                                       + Ti[2, c] * Jj[2, r])  # (tj, ti)
+            if c <= r:  # the diagonal blocks' lower triangles
+                band[o + r, r - c] += gv  # (xi, xi)
+                band[o + 6 + r, r - c] += gv  # (xj, xj)
+                band[o + 3 + r, r - c] += inv * sii + (Ji[0, r] * Ti[0, c] + Ji[1, r] * Ti[1, c]
+                                                       + Ji[2, r] * Ti[2, c])  # (ti, ti)
+                band[o + 9 + r, r - c] += inv * sjj + (Jj[0, r] * Tj[0, c] + Jj[1, r] * Tj[1, c]
+                                                       + Jj[2, r] * Tj[2, c])  # (tj, tj)
+
+
 @njit(cache=True, error_model="numpy")
 def _scratch():
     """Scratch arrays of element_terms: gam, kap, Re, S, V."""
@@ -611,18 +652,25 @@ def assemble_beam(p, R, l0, Cg, Ck, gam0, kap0, grad, band, nm_out, mm_out, mode
     nm = np.empty(3)
     mm = np.empty(3)
     gam, kap, Re, S, V = _scratch()
+    Ti = np.empty((3, 3))
+    Tj = np.empty((3, 3))
     energy = 0.0
     for e in range(n - 1):
+        # the strains and their Jacobian blocks (in S, V) and the gradient; mode 1 then adds the
+        # element's tangent straight into the band (`_band_element_tangent`)
         energy += element_terms(p[e], R[e], p[e + 1], R[e + 1], l0, Cg, Ck, gam0[e], kap0[e], g, He, nm, mm,
-                                mode == 1, gam, kap, Re, S, V)
+                                False, gam, kap, Re, S, V)
         o = 6 * e
         for a in range(12):
             grad[o + a] += g[a]
         for k in range(3):
             nm_out[e, k] = nm[k]
             mm_out[e, k] = mm[k]
-        if mode == 2:
-            element_fd_hessian(p[e], R[e], p[e + 1], R[e + 1], l0, Cg, Ck, gam0[e], kap0[e], He)
+        if mode == 1:
+            _band_element_tangent(band, o, Cg, Ck, l0, nm, Re, S[2], S[5], S[6], S[8], S[9], V[2], S[7], S[4],
+                                  Ti, Tj)
+            continue
+        element_fd_hessian(p[e], R[e], p[e + 1], R[e + 1], l0, Cg, Ck, gam0[e], kap0[e], He)
         for a in range(12):
             for b in range(a + 1):
                 band[o + a, a - b] += He[a, b]
@@ -830,33 +878,54 @@ def node_matvec(band, x, out):
 
 @njit(cache=True, error_model="numpy")
 def update_configuration(p, R, dx, start_node):
-    """Apply a DOF increment: p_i += dx_t, R_i <- R_i exp(dx_r) for nodes >= start_node."""
+    """Apply a DOF increment: p_i += dx_t, R_i <- R_i exp(dx_r) for nodes >= start_node.
+
+    The arithmetic of `so3_exp` and `mm3`, on scalars (no scratch arrays: 3.6 -> ~1.5 us for
+    100 nodes, the same bits)."""
     n = p.shape[0]
-    v = np.empty(3)
-    E = np.empty((3, 3))
-    T = np.empty((3, 3))
     for i in range(start_node, n):
         o = 6 * i
-        for k in range(3):
-            p[i, k] += dx[o + k]
-            v[k] = dx[o + 3 + k]
-        so3_exp(v, E)
-        mm3(R[i], E, T)
-        R[i, :, :] = T
+        p[i, 0] += dx[o]
+        p[i, 1] += dx[o + 1]
+        p[i, 2] += dx[o + 2]
+        x, y, z = dx[o + 3], dx[o + 4], dx[o + 5]
+        th2 = x * x + y * y + z * z
+        if th2 < 1e-12:
+            a = 1.0 - th2 / 6.0
+            b = 0.5 - th2 / 24.0
+        else:
+            th = math.sqrt(th2)
+            a = math.sin(th) / th
+            b = (1.0 - math.cos(th)) / th2
+        e00 = 1.0 - b * (y * y + z * z)
+        e11 = 1.0 - b * (x * x + z * z)
+        e22 = 1.0 - b * (x * x + y * y)
+        e01 = -a * z + b * x * y
+        e10 = a * z + b * x * y
+        e02 = a * y + b * x * z
+        e20 = -a * y + b * x * z
+        e12 = -a * x + b * y * z
+        e21 = a * x + b * y * z
+        for r in range(3):
+            r0, r1, r2 = R[i, r, 0], R[i, r, 1], R[i, r, 2]
+            R[i, r, 0] = r0 * e00 + r1 * e10 + r2 * e20
+            R[i, r, 1] = r0 * e01 + r1 * e11 + r2 * e21
+            R[i, r, 2] = r0 * e02 + r1 * e12 + r2 * e22
 
 
 @njit(cache=True, error_model="numpy")
 def rotation_increments(R0, R, out_body, out_world):
-    """Per node: body increment log(R0^T R) (rad) and world increment log(R R0^T) (rad)."""
-    n = R.shape[0]
-    v = np.empty(3)
-    T = np.empty((3, 3))
-    for i in range(n):
-        mtm3(R0[i], R[i], T)
-        so3_log(T, v)
+    """Per node: body increment log(R0^T R) (rad) and world increment log(R R0^T) (rad).
+
+    The arithmetic of `mtm3` and `so3_log`, on scalars (the same bits, no scratch arrays)."""
+    for i in range(R.shape[0]):
+        q = _mtm_entries(R0[i], R[i])
+        x, y, z, w = _quat_of9(q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8])
+        f = _quat_log(x, y, z, w)[0]
+        v0, v1, v2 = f * x, f * y, f * z
+        out_body[i, 0], out_body[i, 1], out_body[i, 2] = v0, v1, v2
         for a in range(3):
-            out_body[i, a] = v[a]
-            out_world[i, a] = R0[i, a, 0] * v[0] + R0[i, a, 1] * v[1] + R0[i, a, 2] * v[2]
+            out_world[i, a] = R0[i, a, 0] * v0 + R0[i, a, 1] * v1 + R0[i, a, 2] * v2
 
 
 @njit(cache=True, error_model="numpy")
