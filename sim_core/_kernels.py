@@ -857,23 +857,84 @@ def band_matvec(band, x, out):
             out[i - k] += band[i, k] * x[i]
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _node_block_product(band, x, i, n):
+    """Rows 6 i .. 6 i + 5 of A x (`node_matvec`): D_i x_i + B_i x_{i-1} + B_{i+1}^T x_{i+1}, six
+    independent sums."""
+    r0 = 6 * i
+    x0 = x[r0 + 0]
+    x1 = x[r0 + 1]
+    x2 = x[r0 + 2]
+    x3 = x[r0 + 3]
+    x4 = x[r0 + 4]
+    x5 = x[r0 + 5]
+    a0 = band[r0 + 0, 0] * x0 + band[r0 + 1, 1] * x1 + band[r0 + 2, 2] * x2
+    a0 += band[r0 + 3, 3] * x3 + band[r0 + 4, 4] * x4 + band[r0 + 5, 5] * x5
+    a1 = band[r0 + 1, 1] * x0 + band[r0 + 1, 0] * x1 + band[r0 + 2, 1] * x2
+    a1 += band[r0 + 3, 2] * x3 + band[r0 + 4, 3] * x4 + band[r0 + 5, 4] * x5
+    a2 = band[r0 + 2, 2] * x0 + band[r0 + 2, 1] * x1 + band[r0 + 2, 0] * x2
+    a2 += band[r0 + 3, 1] * x3 + band[r0 + 4, 2] * x4 + band[r0 + 5, 3] * x5
+    a3 = band[r0 + 3, 3] * x0 + band[r0 + 3, 2] * x1 + band[r0 + 3, 1] * x2
+    a3 += band[r0 + 3, 0] * x3 + band[r0 + 4, 1] * x4 + band[r0 + 5, 2] * x5
+    a4 = band[r0 + 4, 4] * x0 + band[r0 + 4, 3] * x1 + band[r0 + 4, 2] * x2
+    a4 += band[r0 + 4, 1] * x3 + band[r0 + 4, 0] * x4 + band[r0 + 5, 1] * x5
+    a5 = band[r0 + 5, 5] * x0 + band[r0 + 5, 4] * x1 + band[r0 + 5, 3] * x2
+    a5 += band[r0 + 5, 2] * x3 + band[r0 + 5, 1] * x4 + band[r0 + 5, 0] * x5
+    if i > 0:  # the coupling to the previous node, B_i x_{i-1}
+        q = r0 - 6
+        y0 = x[q + 0]
+        y1 = x[q + 1]
+        y2 = x[q + 2]
+        y3 = x[q + 3]
+        y4 = x[q + 4]
+        y5 = x[q + 5]
+        a0 += band[r0 + 0, 6] * y0 + band[r0 + 0, 5] * y1 + band[r0 + 0, 4] * y2
+        a0 += band[r0 + 0, 3] * y3 + band[r0 + 0, 2] * y4 + band[r0 + 0, 1] * y5
+        a1 += band[r0 + 1, 7] * y0 + band[r0 + 1, 6] * y1 + band[r0 + 1, 5] * y2
+        a1 += band[r0 + 1, 4] * y3 + band[r0 + 1, 3] * y4 + band[r0 + 1, 2] * y5
+        a2 += band[r0 + 2, 8] * y0 + band[r0 + 2, 7] * y1 + band[r0 + 2, 6] * y2
+        a2 += band[r0 + 2, 5] * y3 + band[r0 + 2, 4] * y4 + band[r0 + 2, 3] * y5
+        a3 += band[r0 + 3, 9] * y0 + band[r0 + 3, 8] * y1 + band[r0 + 3, 7] * y2
+        a3 += band[r0 + 3, 6] * y3 + band[r0 + 3, 5] * y4 + band[r0 + 3, 4] * y5
+        a4 += band[r0 + 4, 10] * y0 + band[r0 + 4, 9] * y1 + band[r0 + 4, 8] * y2
+        a4 += band[r0 + 4, 7] * y3 + band[r0 + 4, 6] * y4 + band[r0 + 4, 5] * y5
+        a5 += band[r0 + 5, 11] * y0 + band[r0 + 5, 10] * y1 + band[r0 + 5, 9] * y2
+        a5 += band[r0 + 5, 8] * y3 + band[r0 + 5, 7] * y4 + band[r0 + 5, 6] * y5
+    if i < n - 1:  # and to the next one, B_{i+1}^T x_{i+1}
+        q = r0 + 6
+        y0 = x[q + 0]
+        y1 = x[q + 1]
+        y2 = x[q + 2]
+        y3 = x[q + 3]
+        y4 = x[q + 4]
+        y5 = x[q + 5]
+        a0 += band[q + 0, 6] * y0 + band[q + 1, 7] * y1 + band[q + 2, 8] * y2
+        a0 += band[q + 3, 9] * y3 + band[q + 4, 10] * y4 + band[q + 5, 11] * y5
+        a1 += band[q + 0, 5] * y0 + band[q + 1, 6] * y1 + band[q + 2, 7] * y2
+        a1 += band[q + 3, 8] * y3 + band[q + 4, 9] * y4 + band[q + 5, 10] * y5
+        a2 += band[q + 0, 4] * y0 + band[q + 1, 5] * y1 + band[q + 2, 6] * y2
+        a2 += band[q + 3, 7] * y3 + band[q + 4, 8] * y4 + band[q + 5, 9] * y5
+        a3 += band[q + 0, 3] * y0 + band[q + 1, 4] * y1 + band[q + 2, 5] * y2
+        a3 += band[q + 3, 6] * y3 + band[q + 4, 7] * y4 + band[q + 5, 8] * y5
+        a4 += band[q + 0, 2] * y0 + band[q + 1, 3] * y1 + band[q + 2, 4] * y2
+        a4 += band[q + 3, 5] * y3 + band[q + 4, 6] * y4 + band[q + 5, 7] * y5
+        a5 += band[q + 0, 1] * y0 + band[q + 1, 2] * y1 + band[q + 2, 3] * y2
+        a5 += band[q + 3, 4] * y3 + band[q + 4, 5] * y4 + band[q + 5, 6] * y5
+    return a0, a1, a2, a3, a4, a5
+
+
 @njit(cache=True, error_model="numpy")
 def node_matvec(band, x, out):
-    """out = A x, the `band_matvec` of a matrix with the beam's 6x6 node-block tridiagonal
-    structure: each out[r] gathers the same products in the same order (its row's entries, then
-    its column's), skipping the entries beyond the neighbouring node's block, which are zero."""
-    N = band.shape[0]
-    bw = band.shape[1] - 1
-    for r in range(N):
-        a = r % 6
-        xr = x[r]
-        acc = 0.0
-        acc += band[r, 0] * xr
-        for k in range(1, min(a + 6, r) + 1):
-            acc += band[r, k] * x[r - k]
-        for t in range(1, min(11 - a, bw, N - 1 - r) + 1):
-            acc += band[r + t, t] * x[r + t]
-        out[r] = acc
+    """out = A x for a symmetric matrix with the beam's 6x6 node-block tridiagonal structure
+    (lower band storage): per node i, out_i = D_i x_i + B_i x_{i-1} + B_{i+1}^T x_{i+1} with six
+    independent accumulators (one per row of the node), so the multiply-adds overlap instead of
+    waiting on one sum per row (the `band_matvec` of such a matrix, summed in another order:
+    equal to rounding). ~10 -> ~3 us for 100 nodes."""
+    n = band.shape[0] // 6
+    for i in range(n):
+        r0 = 6 * i
+        (out[r0], out[r0 + 1], out[r0 + 2], out[r0 + 3], out[r0 + 4],
+         out[r0 + 5]) = _node_block_product(band, x, i, n)
 
 
 @njit(cache=True, error_model="numpy")

@@ -147,24 +147,24 @@ def _merit_rest(dxw, dthb, v_n, w_n, mass, inertia, f_ext, dt, alpha, beta, stat
 def _base_rows(p, R, p_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0, dt, alpha, beta, kn,
                dxw, dthb, out):
     """Rows 0..5 of the dynamic residual (node 0: the gripper wrench, body moment) at (p, R) with
-    the increments dxw/dthb already there, into out[0:6]: the same terms, in the same order, as
-    `_residual` (element 0 is the only one touching node 0; K_n dq as `node_matvec` sums it)."""
-    g = np.empty(12)
-    nm = np.empty(3)
-    mm = np.empty(3)
-    K.element_gradient(p[0], R[0], p[1], R[1], l0, Cg, Ck, gam0[0], kap0[0], g, nm, mm)
-    bw = kn.shape[1] - 1
+    the increments dxw/dthb already there, into out[0:6]: the terms of `_residual` (element 0 is
+    the only one touching node 0), its gradient as the gradient-only assembly sums it and K_n dq
+    as `node_matvec` does."""
+    g = np.zeros(12)
+    nm = np.empty((1, 3))
+    mm = np.empty((1, 3))
+    K._element_gradient_into(p, R, 0, l0, Cg, Ck, gam0, kap0, g, nm, mm)
     n = p.shape[0]
+    dq = np.zeros(12 if n > 1 else 6)  # nodes 0 and 1: all that rows 0..5 of K_n dq reach
+    for a in range(3):
+        dq[a] = dxw[0, a]
+        dq[3 + a] = dthb[0, a]
+        if n > 1:
+            dq[6 + a] = dxw[1, a]
+            dq[9 + a] = dthb[1, a]
+    kdq = K._node_block_product(kn, dq, 0, n)  # (K_n dq)[0:6], as `node_matvec` sums it
     for r in range(6):
-        # (K_n dq)[r]: diagonal, then the row's lower entries, then the entries of later rows
-        acc = 0.0
-        acc += kn[r, 0] * (dxw[0, r] if r < 3 else dthb[0, r - 3])
-        for k in range(1, min(bw, r) + 1):
-            c = r - k
-            acc += kn[r, k] * (dxw[0, c] if c < 3 else dthb[0, c - 3])
-        for i in range(r + 1, min(6 * n, r + bw + 1)):
-            node, a = i // 6, i % 6
-            acc += kn[i, i - r] * (dxw[node, a] if a < 3 else dthb[node, a - 3])
+        acc = kdq[r]
         f = f_ext[0, r]
         if r < 3:
             vx = dxw[0, r] / dt

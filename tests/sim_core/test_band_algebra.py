@@ -100,11 +100,22 @@ def test_node_cholesky_rejects_an_indefinite_matrix() -> None:
     assert not K.node_cholesky(band.copy(), 1)
 
 
-def test_node_matvec_equals_band_matvec_bit_for_bit() -> None:
+def test_node_matvec_equals_band_matvec_to_rounding() -> None:
+    # node_matvec sums each node's six rows side by side (another order than band_matvec's)
     band, dense = random_block_tridiagonal(120, seed=13)
     x = np.random.default_rng(8).normal(size=120)
     by_band, by_node = np.empty(120), np.empty(120)
     K.band_matvec(band, x, by_band)
     K.node_matvec(band, x, by_node)
-    np.testing.assert_array_equal(by_band, by_node)
+    scale = np.abs(band).max() * np.abs(x).max()
+    np.testing.assert_allclose(by_node, by_band, rtol=0.0, atol=1e-14 * scale)
     np.testing.assert_allclose(by_node, dense @ x, rtol=1e-13, atol=1e-12)
+
+
+def test_node_block_product_is_a_row_block_of_node_matvec() -> None:
+    band, _ = random_block_tridiagonal(36, seed=5)
+    x = np.random.default_rng(2).normal(size=36)
+    full = np.empty(36)
+    K.node_matvec(band, x, full)
+    for i in (0, 2, 5):
+        np.testing.assert_array_equal(np.array(K._node_block_product(band, x, i, 6)), full[6 * i:6 * i + 6])
