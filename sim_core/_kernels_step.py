@@ -47,7 +47,8 @@ def fill_loads(f_ext, load, mass, gravity, f_user):
 
 @njit(cache=True, error_model="numpy")
 def prepare_guess(g_p, g_R, g_v, g_w, s_p, s_R, s_v, s_w, p_target, R_target, static, dt,
-                  c_elem, c_s, c_normal, c_gap0, c_off, dp0, shift, work, follow, max_reach):
+                  c_elem, c_s, c_normal, c_gap0, c_off, dp0, shift, work, follow, max_reach, v_prev, w_prev,
+                  smooth):
     """Initial Newton iterate (see `Simulation._prepare_guess`): the state, node 0 at the gripper
     target and, in dynamics, the other nodes advanced by their last velocity unless that would
     close a constraint's gap by half. ``follow``: the other nodes also take, as a rigid
@@ -56,7 +57,11 @@ def prepare_guess(g_p, g_R, g_v, g_w, s_p, s_R, s_v, s_w, p_target, R_target, st
     that closes a gap by half (then as without it). In dynamics the velocities are first scaled
     down so that the velocity step reaches at most ``max_reach`` (m, against the largest velocity
     component x dt: the solve's trust region; inf for none). dp0 and shift (3,) are scratch; work
-    (6n,) is overwritten."""
+    (6n,) is overwritten. With ``smooth`` the velocities extrapolated are the means of the state's
+    and the previous step's (``v_prev``, ``w_prev``)."""
+    if not static and smooth:
+        s_v = 0.5 * (s_v + v_prev)
+        s_w = 0.5 * (s_w + w_prev)
     if not static:
         vmax = 0.0
         for i in range(s_v.shape[0]):
@@ -109,8 +114,11 @@ def set_velocities(v, w, dxw, dthb, dt):
 
 
 @njit(cache=True, error_model="numpy")
-def commit_state(g_p, g_R, g_v, g_w, s_p, s_R, s_v, s_w):
-    """Re-orthonormalise the result's frames and copy it into the state."""
+def commit_state(g_p, g_R, g_v, g_w, s_p, s_R, s_v, s_w, v_prev, w_prev):
+    """Re-orthonormalise the result's frames and copy it into the state; the state's velocities
+    first go to v_prev, w_prev (the guess of the next step averages them, `prepare_guess`)."""
+    v_prev[:, :] = s_v
+    w_prev[:, :] = s_w
     K.orthonormalize(g_R)
     s_p[:, :] = g_p
     s_R[:, :, :] = g_R

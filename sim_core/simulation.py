@@ -256,6 +256,9 @@ class Simulation:
         #: the Newton guess moves the catheter with the gripper's unpredicted displacement (see
         #: `_prepare_guess`); False: velocity extrapolation alone
         self.guess_follows_gripper = True
+        #: the Newton guess extrapolates the mean of the last two steps' velocities (see
+        #: `_prepare_guess`); False: the last step's alone
+        self.guess_velocity_average = True
         self._skin: dict[str, np.ndarray] | None = None  # detection cache (see _query_rows)
         self._pinned: tuple[np.ndarray, ...] | None = None  # planes of a retried step
         self.detection_skin = True  # False: query every row every step (same results, slower)
@@ -325,6 +328,7 @@ class Simulation:
         self._contacts = self._no_contacts
         self._contact_src = None
         self._internal = np.zeros((self.model.n - 1, 6))
+        self._v_prev, self._w_prev = np.zeros((self.model.n, 3)), np.zeros((self.model.n, 3))
         self.stats = StepStats()
         self._detect()
 
@@ -375,6 +379,8 @@ class Simulation:
             K.quat_to_mat(q[i].copy(), self.state.R[i])
         self.state.v[:] = 0.0
         self.state.w[:] = 0.0
+        self._v_prev[:] = 0.0
+        self._w_prev[:] = 0.0
         self._p_target, self._R_target = p[0].copy(), self.state.R[0].copy()
         self._lag_normal[:] = 0.0
         self._detect()
@@ -517,7 +523,8 @@ class Simulation:
         SK.prepare_guess(g.p, g.R, g.v, g.w, s.p, s.R, s.v, s.w, self._p_target, self._R_target, static,
                          self.dt, c.elem, c.s, c.normal, c.gap0, c.off, self._dp0, self._shift, self._ws.tmp,
                          self.guess_follows_gripper,
-                         self.settings.max_dx_step if self.vessel is not None else math.inf)
+                         self.settings.max_dx_step if self.vessel is not None else math.inf,
+                         self._v_prev, self._w_prev, self.guess_velocity_average)
 
     def _solve(self, static: bool, load: float, hmode: int | None = None,
                settings: _SolverSettings | None = None) -> bool:
@@ -548,7 +555,7 @@ class Simulation:
             vmax = SK.set_velocities(g.v, g.w, ws.dxw, ws.dthb, self.dt)
             if vmax > st.max_speed:
                 return self._diverged(f"node speed {vmax:.3g} m/s exceeds {st.max_speed} m/s", static)
-        SK.commit_state(g.p, g.R, g.v, g.w, s.p, s.R, s.v, s.w)
+        SK.commit_state(g.p, g.R, g.v, g.w, s.p, s.R, s.v, s.w, self._v_prev, self._w_prev)
         self._commit_outputs()
         return bool(ws.info[1])
 

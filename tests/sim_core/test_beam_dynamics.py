@@ -106,6 +106,7 @@ def test_the_newton_guess_stays_in_the_trust_region():
     for speed, moved in ((5.0, trust), (0.02, 0.02 * sim.dt)):  # m/s: a snap; a slow node
         sim.state.v[:] = 0.0
         sim.state.v[50] = speed * axis  # along the axis: no gap closes, the guess is taken
+        sim._v_prev[:] = sim.state.v  # the previous step's velocities too (the guess takes their mean)
         sim._prepare_guess(False)
         d = sim._guess.p - sim.state.p
         rel = (d[50] - d[49]) @ axis  # node 49 (at rest) moved only by the gripper's rigid shift
