@@ -721,11 +721,12 @@ def band_cholesky(band, start, block=0):
 @njit(cache=True, error_model="numpy")
 def band_solve(L, start, b, block=0):
     """Solve (L L^T) x = b in place on b[start:], L from band_cholesky (column-oriented sweeps;
-    ``block`` as there). The reference of `node_solve`, which the Newton loop uses."""
+    ``block`` as there; each pivot applied as a multiplication by its reciprocal). The reference
+    of `node_solve`, which the Newton loop uses."""
     N = L.shape[0]
     bw = L.shape[1] - 1
     for i in range(start, N):
-        x = b[i] / L[i, 0]
+        x = b[i] * (1.0 / L[i, 0])
         b[i] = x
         m = min(bw, N - 1 - i)
         if block > 0:
@@ -733,7 +734,7 @@ def band_solve(L, start, b, block=0):
         for t in range(1, m + 1):
             b[i + t] -= L[i + t, t] * x
     for i in range(N - 1, start - 1, -1):
-        x = b[i] / L[i, 0]
+        x = b[i] * (1.0 / L[i, 0])
         b[i] = x
         m = min(bw, i - start)
         if block > 0:
@@ -806,9 +807,12 @@ def node_cholesky(band, start_node):
 @njit(cache=True, error_model="numpy")
 def node_solve(L, start_node, b):
     """`band_solve(L, 6 * start_node, b, 6)` node by node (L from `node_cholesky`): the same
-    numbers, bit for bit; b[:6 * start_node] untouched."""
+    numbers, bit for bit; b[:6 * start_node] untouched. Each node's six reciprocal pivots are
+    taken before its sweep, whose dependent chain then multiplies instead of dividing
+    (10 -> ~6 us for 100 nodes)."""
     n = L.shape[0] // 6
     x = np.zeros(6)
+    d = np.zeros(6)  # the node's reciprocal pivots
     xp = np.zeros(6)  # the previous node's solved values
     for i in range(start_node, n):  # forward: L y = b
         r0 = 6 * i
@@ -819,7 +823,9 @@ def node_solve(L, start_node, b):
                 for a in range(6):
                     x[a] -= L[r0 + a, 6 + a - c] * xp[c]
         for c in range(6):
-            v = x[c] / L[r0 + c, 0]
+            d[c] = 1.0 / L[r0 + c, 0]  # off the sweep's dependent chain: it multiplies
+        for c in range(6):
+            v = x[c] * d[c]
             x[c] = v
             for a in range(c + 1, 6):
                 x[a] -= L[r0 + a, a - c] * v
@@ -834,8 +840,10 @@ def node_solve(L, start_node, b):
             for c in range(5, -1, -1):
                 for a in range(6):
                     x[a] -= L[r0 + 6 + c, 6 + c - a] * xp[c]
+        for c in range(6):
+            d[c] = 1.0 / L[r0 + c, 0]
         for c in range(5, -1, -1):
-            v = x[c] / L[r0 + c, 0]
+            v = x[c] * d[c]
             x[c] = v
             for a in range(c):
                 x[a] -= L[r0 + c, c - a] * v
