@@ -1,6 +1,6 @@
 """Compiled glue of `Simulation`: the detection rows, their Verlet skin, the constraint selection
 and the facet-neighbour probes around the vessel's own (compiled) queries; and the step's
-bookkeeping (the predictor's gap test, per-slot force totals, the active-contact outputs).
+bookkeeping (the predictor's gap test, the deep-penetration scan, the active-contact outputs).
 
 Rows (R = 2 k m + 1 for k tested elements of m sub-capsules each): rows 0..km-1 are the
 sub-capsules (the wall answers the witness point where each is closest), rows km..2km-1 the fixed
@@ -24,7 +24,7 @@ from sim_core.analytic_vessels import _sheath_capsules
 from sim_core.contact import _tangent_basis
 
 __all__ = ["capsule_rows", "behind_inlet", "skin_update", "select_rows", "neighbour_probes",
-           "plan_row_queries", "store_row_answers", "answer_mesh_rows", "mesh_neighbour_planes", "detect_mesh", "unique_probe_rows", "expand_probe_rows", "neighbour_planes", "plane_gaps", "append_planes", "predictor_closes_gap", "any_below", "accumulate_slots",
+           "plan_row_queries", "store_row_answers", "answer_mesh_rows", "mesh_neighbour_planes", "detect_mesh", "unique_probe_rows", "expand_probe_rows", "neighbour_planes", "plane_gaps", "append_planes", "predictor_closes_gap", "any_below",
            "active_contacts", "step_motion"]
 
 
@@ -531,18 +531,6 @@ def any_below(x, limit):
         if x[i] < limit:
             return True
     return False
-
-
-@njit(cache=True, error_model="numpy")
-def accumulate_slots(out, sub, force):
-    """out[:] = 0, then the normal force (force[:, 0]) of every constraint summed into its slot.
-    Returns the number of constraints with a positive normal force (the active contacts)."""
-    out[:] = 0.0
-    active = 0
-    for c in range(sub.shape[0]):
-        out[sub[c]] += force[c, 0]
-        active += force[c, 0] > 0.0
-    return active
 
 
 @njit(cache=True, error_model="numpy")

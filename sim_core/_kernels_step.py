@@ -16,7 +16,8 @@ from numba import njit
 from sim_core import _kernels as K
 from sim_core import _kernels_detect as DK
 
-__all__ = ["state_finite", "fill_loads", "prepare_guess", "set_velocities", "commit_state"]
+__all__ = ["state_finite", "copy_state", "advance_along", "fill_loads", "prepare_guess", "set_velocities",
+           "commit_state", "keep_outputs"]
 
 #: m: the gripper's unpredicted displacement below which `prepare_guess` does not shift the guess
 #: (round-off of a steady motion, e.g. the automatic insertion, is ~1e-20 m: left bit-for-bit as
@@ -35,6 +36,22 @@ def state_finite(p, R, v, w):
                 if not math.isfinite(R[i, a, b]):
                     return False
     return True
+
+
+@njit(cache=True, error_model="numpy")
+def copy_state(p, R, v, w, src_p, src_R, src_v, src_w):
+    """p, R, v, w = the source arrays (`BeamState.copy_from` in one call)."""
+    p[:, :] = src_p
+    R[:, :, :] = src_R
+    v[:, :] = src_v
+    w[:, :] = src_w
+
+
+@njit(cache=True, error_model="numpy")
+def advance_along(p, R, ds):
+    """p += ds R[:, 0] in place (the automatic insertion's gripper target, ds in m)."""
+    for a in range(3):
+        p[a] = p[a] + ds * R[a, 0]
 
 
 @njit(cache=True, error_model="numpy")
@@ -124,3 +141,22 @@ def commit_state(g_p, g_R, g_v, g_w, s_p, s_R, s_v, s_w, v_prev, w_prev):
     s_R[:, :, :] = g_R
     s_v[:, :] = g_v
     s_w[:, :] = g_w
+
+
+@njit(cache=True, error_model="numpy")
+def keep_outputs(resid, R, lag_normal, sub, force, wrench_resid, wrench_R):
+    """What a committed solve leaves for its outputs: the gripper rows resid[0:6] and node 0's
+    frame (the base wrench's sources, into wrench_resid (6,) and wrench_R (3,3)), each contact
+    slot's total normal force (into lag_normal, zeroed first). Returns (the number of constraints
+    carrying a normal force, a copy of force)."""
+    for r in range(6):
+        wrench_resid[r] = resid[r]
+    for a in range(3):
+        for b in range(3):
+            wrench_R[a, b] = R[0, a, b]
+    lag_normal[:] = 0.0
+    active = 0
+    for c in range(sub.shape[0]):
+        lag_normal[sub[c]] += force[c, 0]
+        active += force[c, 0] > 0.0
+    return active, force.copy()

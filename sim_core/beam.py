@@ -84,11 +84,8 @@ class BeamState:
         return cls(np.zeros((n, 3)), R, np.zeros((n, 3)), np.zeros((n, 3)))
 
     def copy_from(self, other: "BeamState") -> None:
-        """Copy every array of `other` into this state (no allocation)."""
-        self.p[:] = other.p
-        self.R[:] = other.R
-        self.v[:] = other.v
-        self.w[:] = other.w
+        """Copy every array of `other` into this state (no allocation, one compiled call)."""
+        SK.copy_state(self.p, self.R, self.v, self.w, other.p, other.R, other.v, other.w)
 
     def copy(self) -> "BeamState":
         """A deep copy."""

@@ -399,7 +399,7 @@ class Simulation:
             self.stats.substeps = 1
             self.stats.retries = 0
             if self._auto_speed is not None:
-                self._p_target = self._p_target + self._auto_speed * self.dt * self._R_target[:, 0]
+                SK.advance_along(self._p_target, self._R_target, self._auto_speed * self.dt)  # (own array)
             if self.vessel is None:
                 self._advance()
             else:
@@ -569,18 +569,17 @@ class Simulation:
     def _commit_outputs(self) -> None:
         ws, c, s = self._ws, self._cset, self.state
         # the wrench's torque (world) and the active contacts are made when first asked for (a
-        # step's outputs are mostly not read: ~25 us a contact step): their sources are kept
-        self._wrench_src = (ws.resid[0:6].copy(), s.R[0].copy())
+        # step's outputs are mostly not read: ~25 us a contact step): their sources are kept, with
+        # each slot's total normal force over its planes (the next step's friction and barrier).
+        # The constraint arrays are replaced, not written, by the next detection; the forces are
+        # written by any later solve of this set (a rejected one too): a copy
+        active, force = SK.keep_outputs(ws.resid, s.R, self._lag_normal, c.sub, c.force, *self._wrench_src)
         self._base_wrench = None
         self._internal = None  # element stresses: computed on demand at the committed state
-        # the sub-capsule's total over its planes; the number of constraints carrying a force
-        active = DK.accumulate_slots(self._lag_normal, c.sub, c.force)
-        # the constraint arrays are replaced, not written, by the next detection; the forces are
-        # written by any later solve of this set (a rejected one too): a copy
-        self._contact_src = (c, c.force.copy()) if active else None
+        self._contact_src = (c, force) if active else None
         self._contacts = None
         self.stats.active_contacts = active
-        self.stats.constraints = c.size
+        self.stats.constraints = c.elem.shape[0]
         self.stats.solver_iterations = int(ws.info[0])
         self.stats.converged = bool(ws.info[1])
         self.stats.residual = float(ws.info[2])
