@@ -744,8 +744,11 @@ def band_solve(L, start, b, block=0):
 
 
 @njit(cache=True, error_model="numpy")
-def node_cholesky(band, start_node):
-    """`band_cholesky(band, 6 * start_node, 6)` node by node: the same factor, bit for bit.
+def node_cholesky(band, start_node, out):
+    """`band_cholesky(band, 6 * start_node, 6)` node by node: the same factor, bit for bit, written
+    to ``out`` (which may be ``band`` itself; the rows of nodes before start_node and the start
+    node's coupling to them, which the factor does not use, are not written; ``band`` is only
+    read when it is not ``out``).
 
     The beam's matrix is block tridiagonal in 6x6 node blocks; in band storage (band[r, t] =
     A[r, r - t]) node i's rows hold its diagonal block D_i and the coupling B_i to node i-1.
@@ -783,7 +786,7 @@ def node_cholesky(band, start_node):
                         D[a, c] -= cab * Ct[b, c]
             for a in range(6):
                 for b in range(6):
-                    band[r0 + a, 6 + a - b] = Ct[b, a]
+                    out[r0 + a, 6 + a - b] = Ct[b, a]
         for b in range(6):  # the diagonal block's own Cholesky
             d = D[b, b]
             if not d > 0.0:
@@ -799,7 +802,7 @@ def node_cholesky(band, start_node):
                     D[t, u] -= ltb * D[u, b]
         for a in range(6):
             for c in range(a + 1):
-                band[r0 + a, a - c] = D[a, c]
+                out[r0 + a, a - c] = D[a, c]
                 Lp[a, c] = D[a, c]
     return True
 

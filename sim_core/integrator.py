@@ -84,8 +84,7 @@ def _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, 
     else:
         energy = K.assemble_beam(p, R, l0, Cg, Ck, gam0, kap0, ws_grad, ws_band, ws_nm, ws_mm,
                                  0 if use_kn else hmode)
-    if use_kn:
-        ws_band[:, :] = ws_kn
+    # (with use_kn the band is K_n: `_add_inertia_damping` writes it from ws_kn)
     if not use_kdq:
         K.rotation_increments(R_n, R, dthb, dthw)
         for i in range(n):
@@ -175,31 +174,46 @@ def _base_rows(p, R, p_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0
 
 
 @njit(cache=True, error_model="numpy")
-def _add_inertia_damping(band, kn, mass, inertia, dt, alpha, beta):
-    """band += (1/dt^2 + alpha/dt) M + (beta/dt) K_n."""
+def _add_inertia_damping(band, kn, mass, inertia, dt, alpha, beta, from_kn):
+    """band += (1/dt^2 + alpha/dt) M + (beta/dt) K_n; with ``from_kn`` band is first K_n (the
+    frozen beam tangent), in the same pass: the sums of copying it there and adding."""
     n = mass.shape[0]
     cm = 1.0 / (dt * dt) + alpha / dt
+    bd = beta / dt
+    if from_kn:
+        for i in range(n):
+            for a in range(3):
+                r, q = 6 * i + a, 6 * i + 3 + a
+                band[r, 0] = (kn[r, 0] + cm * mass[i]) + bd * kn[r, 0]
+                band[q, 0] = (kn[q, 0] + cm * inertia[i, a]) + bd * kn[q, 0]
+        for r in range(band.shape[0]):
+            for c in range(1, band.shape[1]):
+                band[r, c] = kn[r, c] + bd * kn[r, c]
+        return
     for i in range(n):
         for a in range(3):
             band[6 * i + a, 0] += cm * mass[i]
             band[6 * i + 3 + a, 0] += cm * inertia[i, a]
     for r in range(band.shape[0]):
         for c in range(band.shape[1]):
-            band[r, c] += beta / dt * kn[r, c]
+            band[r, c] += bd * kn[r, c]
 
 
 @njit(cache=True, error_model="numpy")
 def _factor_sym(band, chol, shift0):
-    """Cholesky of band (+ a Levenberg shift grown x10 until positive definite). False if hopeless."""
+    """Cholesky of band into chol (+ a Levenberg shift grown x10 until positive definite; the
+    first try factors band as it is, without a copy). False if hopeless."""
+    if K.node_cholesky(band, 1, chol):
+        return True
     N = band.shape[0]
-    shift = 0.0
-    for _attempt in range(14):
+    shift = shift0
+    for _attempt in range(13):
         chol[:, :] = band
         for r in range(6, N):
             chol[r, 0] += shift
-        if K.node_cholesky(chol, 1):
+        if K.node_cholesky(chol, 1, chol):
             return True
-        shift = max(10.0 * shift, shift0)
+        shift = 10.0 * shift
     return False
 
 
@@ -295,7 +309,7 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
                 converged = True
                 break
         if not static:
-            _add_inertia_damping(band, kn, mass, inertia, dt, alpha, beta)
+            _add_inertia_damping(band, kn, mass, inertia, dt, alpha, beta, use_kn)
         if it == 0:
             dmax = 0.0
             for i in range(1, n):

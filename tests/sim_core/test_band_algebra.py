@@ -83,8 +83,15 @@ def test_node_block_factor_and_solve_equal_the_band_ones_bit_for_bit() -> None:
     of `band_cholesky` / `band_solve` with block=6, bit for bit, and match dense numpy."""
     band, dense = random_block_tridiagonal(120, seed=11)
     by_band, by_node = band.copy(), band.copy()
-    assert K.band_cholesky(by_band, 6, 6) and K.node_cholesky(by_node, 1)
+    assert K.band_cholesky(by_band, 6, 6) and K.node_cholesky(by_node, 1, by_node)
     np.testing.assert_array_equal(by_band, by_node)  # rows of node 0 untouched by both
+    out = np.zeros_like(band)  # out of place: the same factor, the source left as it was
+    source = band.copy()
+    assert K.node_cholesky(source, 1, out)
+    np.testing.assert_array_equal(out[12:], by_node[12:])
+    for a in range(6):  # node 1: its diagonal block (band[6 + a, k <= a]), not its coupling to node 0
+        np.testing.assert_array_equal(out[6 + a, :a + 1], by_node[6 + a, :a + 1])
+    np.testing.assert_array_equal(source, band)
     b = np.random.default_rng(6).normal(size=120)
     x1, x2 = b.copy(), b.copy()
     K.band_solve(by_band, 6, x1, 6)
@@ -97,7 +104,7 @@ def test_node_block_factor_and_solve_equal_the_band_ones_bit_for_bit() -> None:
 def test_node_cholesky_rejects_an_indefinite_matrix() -> None:
     band, _ = random_block_tridiagonal(60, seed=12)
     band[40, 0] = -1.0
-    assert not K.node_cholesky(band.copy(), 1)
+    assert not K.node_cholesky(band.copy(), 1, band.copy())
 
 
 def test_node_matvec_equals_band_matvec_to_rounding() -> None:
