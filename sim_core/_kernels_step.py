@@ -17,7 +17,7 @@ from sim_core import _kernels as K
 from sim_core import _kernels_detect as DK
 
 __all__ = ["state_finite", "copy_state", "advance_along", "fill_loads", "prepare_guess", "set_velocities",
-           "commit_state", "keep_outputs"]
+           "commit_state", "finish_solve", "keep_outputs"]
 
 #: m: the gripper's unpredicted displacement below which `prepare_guess` does not shift the guess
 #: (round-off of a steady motion, e.g. the automatic insertion, is ~1e-20 m: left bit-for-bit as
@@ -76,9 +76,17 @@ def prepare_guess(g_p, g_R, g_v, g_w, s_p, s_R, s_v, s_w, p_target, R_target, st
     component x dt: the solve's trust region; inf for none). dp0 and shift (3,) are scratch; work
     (6n,) is overwritten. With ``smooth`` the velocities extrapolated are the means of the state's
     and the previous step's (``v_prev``, ``w_prev``)."""
+    # the velocities extrapolated are built in g_v, g_w (the guess's own), which then stand for
+    # s_v, s_w below
+    g_v[:, :] = s_v
+    g_w[:, :] = s_w
     if not static and smooth:
-        s_v = 0.5 * (s_v + v_prev)
-        s_w = 0.5 * (s_w + w_prev)
+        for i in range(g_v.shape[0]):
+            for a in range(3):
+                g_v[i, a] = 0.5 * (g_v[i, a] + v_prev[i, a])
+                g_w[i, a] = 0.5 * (g_w[i, a] + w_prev[i, a])
+    s_v = g_v
+    s_w = g_w
     if not static:
         vmax = 0.0
         for i in range(s_v.shape[0]):
@@ -87,12 +95,12 @@ def prepare_guess(g_p, g_R, g_v, g_w, s_p, s_R, s_v, s_w, p_target, R_target, st
         reach = dt * vmax
         if reach > max_reach:
             k = max_reach / reach
-            s_v = s_v * k
-            s_w = s_w * k
+            for i in range(s_v.shape[0]):
+                for a in range(3):
+                    s_v[i, a] *= k
+                    s_w[i, a] *= k
     g_p[:, :] = s_p
     g_R[:, :, :] = s_R
-    g_v[:, :] = s_v
-    g_w[:, :] = s_w
     for a in range(3):
         g_p[0, a] = p_target[a]
         for b in range(3):
@@ -160,3 +168,23 @@ def keep_outputs(resid, R, lag_normal, sub, force, wrench_resid, wrench_R):
         lag_normal[sub[c]] += force[c, 0]
         active += force[c, 0] > 0.0
     return active, force.copy()
+
+
+@njit(cache=True, error_model="numpy")
+def finish_solve(g_p, g_R, g_v, g_w, s_p, s_R, s_v, s_w, v_prev, w_prev, dxw, dthb, dt, static, max_speed):
+    """The end of a converged (or capped) Newton solve in one call: the result g must be finite;
+    its velocities are set (`set_velocities`, zero for a static solve) and must stay at most
+    ``max_speed``; then it is committed (`commit_state`). Returns (0 committed, 1 not finite or
+    2 too fast: nothing committed; the largest speed, m/s)."""
+    if not state_finite(g_p, g_R, g_v, g_w):
+        return 1, 0.0
+    vmax = 0.0
+    if static:
+        g_v[:, :] = 0.0
+        g_w[:, :] = 0.0
+    else:
+        vmax = set_velocities(g_v, g_w, dxw, dthb, dt)
+        if vmax > max_speed:
+            return 2, vmax
+    commit_state(g_p, g_R, g_v, g_w, s_p, s_R, s_v, s_w, v_prev, w_prev)
+    return 0, vmax

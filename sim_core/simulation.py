@@ -546,16 +546,12 @@ class Simulation:
                           st.max_backtracks, st.freeze_distance, st.chord_below,
                           ws.grad, ws.band, ws.kn, ws.chol, ws.dq, ws.tmp,
                           ws.nm, ws.mm, ws.dxw, ws.dthb, ws.dthw, ws.resid, ws.info)
-        if not ok or not g.is_finite():
+        status, vmax = (SK.finish_solve(g.p, g.R, g.v, g.w, s.p, s.R, s.v, s.w, self._v_prev, self._w_prev, ws.dxw,
+                                        ws.dthb, self.dt, static, st.max_speed) if ok else (1, 0.0))
+        if status == 1:
             return self._diverged("the Newton system is singular or not finite", static)
-        if static:
-            g.v[:] = 0.0
-            g.w[:] = 0.0
-        else:
-            vmax = SK.set_velocities(g.v, g.w, ws.dxw, ws.dthb, self.dt)
-            if vmax > st.max_speed:
-                return self._diverged(f"node speed {vmax:.3g} m/s exceeds {st.max_speed} m/s", static)
-        SK.commit_state(g.p, g.R, g.v, g.w, s.p, s.R, s.v, s.w, self._v_prev, self._w_prev)
+        if status == 2:
+            return self._diverged(f"node speed {vmax:.3g} m/s exceeds {st.max_speed} m/s", static)
         self._commit_outputs()
         return bool(ws.info[1])
 
