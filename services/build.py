@@ -11,6 +11,7 @@ import sys
 BUILDERS = (
     "services.fmu_build",
     "haptic_gateway.build_client",
+    "services.kernel_build",
 )
 
 
