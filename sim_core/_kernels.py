@@ -563,25 +563,6 @@ def _scratch():
 
 
 @njit(cache=True, error_model="numpy")
-def element_gradient(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, g, nm, mm):
-    """Energy and gradient of one element (allocating convenience wrapper of element_terms)."""
-    gam, kap, Re, S, V = _scratch()
-    He = np.empty((12, 12))
-    return element_terms(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, g, He, nm, mm, False,
-                         gam, kap, Re, S, V)
-
-
-@njit(cache=True, error_model="numpy")
-def element_gn_hessian(pi, Ri, pj, Rj, l0, Cg, Ck, He):
-    """Material tangent of one element (allocating convenience wrapper of element_terms)."""
-    gam, kap, Re, S, V = _scratch()
-    g = np.empty(12)
-    z = np.zeros(3)
-    element_terms(pi, Ri, pj, Rj, l0, Cg, Ck, z, z, g, He, np.empty(3), np.empty(3), True,
-                  gam, kap, Re, S, V)
-
-
-@njit(cache=True, error_model="numpy")
 def _perturbed(pi, Ri, pj, Rj, a, h, qi, Si, qj, Sj):
     qi[:] = pi
     qj[:] = pj

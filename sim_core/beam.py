@@ -91,10 +91,6 @@ class BeamState:
         """A deep copy."""
         return BeamState(self.p.copy(), self.R.copy(), self.v.copy(), self.w.copy())
 
-    def is_finite(self) -> bool:
-        """True if no entry is NaN or infinite."""
-        return bool(SK.state_finite(self.p, self.R, self.v, self.w))
-
 
 def rest_configuration(model: BeamModel, p_W_base: np.ndarray, R_W_base: np.ndarray,
                        state: BeamState) -> None:
