@@ -25,7 +25,10 @@ def build() -> None:
     sim.set_auto_insertion(0.05)
     for _ in range(13):  # 65 mm: past the inlet, into the first bend (contacts, sub-steps)
         sim.step(100)
-    sim.contacts(), sim.base_wrench(), sim.internal_forces(), sim.node_contact_forces()
+    sim.contacts()
+    sim.base_wrench()
+    sim.internal_forces()
+    sim.node_contact_forces()
     p, q = sim.gripper_pose()
     sim.set_auto_insertion(None)
     sim.set_gripper_pose(p + 1e-5 * sim.vessel.insertion_direction, q)  # a gripper driven by poses

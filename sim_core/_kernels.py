@@ -294,6 +294,10 @@ def element_terms(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, g, He, nm, mm, want_h,
     moments, N m), both in the mid-element material frame. With the Jacobian blocks of
     `element_strains` (Cg, Ck diagonal), g = (-Re nm, Ji^T w - Jri mm, Re nm, Jj^T w + Jri^T mm),
     w = nm x u, and the material tangent is assembled block by block (3x3 products, no zero columns).
+
+    The 12x12 He (``want_h``) is the reference form of the tangent: `assemble_beam` adds the same
+    entries straight into the band (`_band_element_tangent`, tested against this bit for bit),
+    as `band_cholesky` is the reference of `node_cholesky`.
     """
     element_strains(pi, Ri, pj, Rj, l0, gam, kap, Re, S, V)
     Jri, Ji, Jj, Bi, Bj, u = S[2], S[5], S[6], S[8], S[9], V[2]
@@ -459,7 +463,8 @@ def _add_geometric_stiffness(nm, Re, Ji, Jj, u, He, G, Sm):
     """Stress (geometric) part of the tangent, from the variation of the frames under the force nm:
     K_geo = -D^T B A + A^T B D + A^T sym(B [u]x) A, with B = [nm]x, A = d phi_e / dq (3x12, rotation
     columns Ji, Jj), D = d u / dq|_translations = [-Re^T, 0, Re^T, 0]; the curvature-rate terms
-    (second derivatives of log/exp, O(|psi|)) are left out. Symmetric; G, Sm are 3x3 scratch."""
+    (second derivatives of log/exp, O(|psi|)) are left out. Symmetric; G, Sm are 3x3 scratch.
+    Part of `element_terms`' reference tangent; `_band_element_tangent` sums the same terms."""
     # G = Re B  -> G[r, c] = sum_k Re[r, k] B[k, c]
     b0, b1, b2 = nm[0], nm[1], nm[2]
     for r in range(3):

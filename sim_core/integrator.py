@@ -77,14 +77,14 @@ def _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, 
     With `fresh`, ws_grad/ws_band/ws_nm/ws_mm already hold the beam terms at (p, R) (assembled by
     the line search's accepted trial) and `fresh_energy` their energy. With `use_kdq`, kdq holds
     the accepted trial's K_n dq and dxw/dthb/dthw its increments, which are those at (p, R). With
-    `use_kn` the beam tangent is K_n (only the gradient is assembled, if not `fresh`)."""
+    `use_kn` the beam tangent is K_n: only the gradient is assembled (if not `fresh`) and the band
+    is left for `_add_inertia_damping`, which writes K_n there."""
     n = p.shape[0]
     if fresh:
         energy = fresh_energy
     else:
         energy = K.assemble_beam(p, R, l0, Cg, Ck, gam0, kap0, ws_grad, ws_band, ws_nm, ws_mm,
                                  0 if use_kn else hmode)
-    # (with use_kn the band is K_n: `_add_inertia_damping` writes it from ws_kn)
     if not use_kdq:
         K.rotation_increments(R_n, R, dthb, dthw)
         for i in range(n):

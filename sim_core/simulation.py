@@ -399,7 +399,8 @@ class Simulation:
             self.stats.substeps = 1
             self.stats.retries = 0
             if self._auto_speed is not None:
-                SK.advance_along(self._p_target, self._R_target, self._auto_speed * self.dt)  # (own array)
+                # in place: _p_target is never handed out (gripper_pose copies it)
+                SK.advance_along(self._p_target, self._R_target, self._auto_speed * self.dt)
             if self.vessel is None:
                 self._advance()
             else:
@@ -518,7 +519,13 @@ class Simulation:
         second; extrapolated, it put the guess of each sub-step at the next buckled shape, beyond
         the trust region, and the redone step chattered (the motion per 25 us sub-step grew ~1.7x
         per sub-step to 0.5 mm, fell back, and again): its 38 sub-stepped steps took over 40 % of
-        the insertion bench's CPU time. A steady insertion (50 um a step) is not affected."""
+        the insertion bench's CPU time. A steady insertion (50 um a step) is not affected.
+
+        With `guess_velocity_average` the velocities extrapolated are the means of the state's and
+        the previous committed solve's (`_v_prev`, `_w_prev`, kept by the commit): in contact the
+        velocity zig-zags at a period of two steps, and the mean halves the guess error
+        (docs/physics.md item 30). The first solve of a step redone from its start (in sub-steps,
+        with a pinned plane) has the start's velocities as both, i.e. extrapolates them alone."""
         g, s, c = self._guess, self.state, self._cset
         SK.prepare_guess(g.p, g.R, g.v, g.w, s.p, s.R, s.v, s.w, self._p_target, self._R_target, static,
                          self.dt, c.elem, c.s, c.normal, c.gap0, c.off, self._dp0, self._shift, self._ws.tmp,
@@ -575,7 +582,7 @@ class Simulation:
         self._contact_src = (c, force) if active else None
         self._contacts = None
         self.stats.active_contacts = active
-        self.stats.constraints = c.elem.shape[0]
+        self.stats.constraints = c.size
         self.stats.solver_iterations = int(ws.info[0])
         self.stats.converged = bool(ws.info[1])
         self.stats.residual = float(ws.info[2])
