@@ -163,6 +163,20 @@ def contact_terms(elem, s, nrm, t1, t2, gap0, off, lam_lag, kap_c, radius, mu, k
         j = i + 1
         sc = s[c]
         n = nrm[c]
+        cf = mu * lam_lag[c]
+        if cf == 0.0:
+            # no friction and (usually: most constraints are within the constraint distance but
+            # not the barrier's) no barrier: the gap takes the translations only (the surface
+            # point's rotation -r (dth x n) is normal to n), and clearly past the barrier's end the
+            # constraint adds nothing (the full path below gives zero terms there, bit for bit)
+            gt = gap0[c] - off[c]
+            for a in range(3):
+                gt += n[a] * ((1.0 - sc) * dxw[i, a] + sc * dxw[j, a])
+            if gt > (ghat - off[c]) * (1.0 + 1e-9):
+                force_out[c, 0] = 0.0
+                force_out[c, 1] = 0.0
+                force_out[c, 2] = 0.0
+                continue
         _surface_displacement(i, j, sc, n, radius, dxw, dthw, dp)
         # barrier variable measured from off[c] <= 0 (a penetration found at detection is pushed out)
         g = gap0[c] + n[0] * dp[0] + n[1] * dp[1] + n[2] * dp[2] - off[c]
@@ -175,7 +189,6 @@ def contact_terms(elem, s, nrm, t1, t2, gap0, off, lam_lag, kap_c, radius, mu, k
         u1 = t1[c, 0] * dp[0] + t1[c, 1] * dp[1] + t1[c, 2] * dp[2]
         u2 = t2[c, 0] * dp[0] + t2[c, 1] * dp[1] + t2[c, 2] * dp[2]
         y = math.sqrt(u1 * u1 + u2 * u2)
-        cf = mu * lam_lag[c]
         f0, f1, df1 = _friction(y, eps)
         phi += cf * f0
         # friction force on the catheter: -cf f1(y) u/|u|  (f1(y)/y -> 2/eps as y -> 0)
@@ -236,11 +249,11 @@ def max_feasible_step(elem, s, nrm, gap0, off, radius, dxw, dthw, dq):
         j = i + 1
         sc = s[c]
         n = nrm[c]
-        _surface_displacement(i, j, sc, n, radius, dxw, dthw, dp)
-        g = gap0[c] + n[0] * dp[0] + n[1] * dp[1] + n[2] * dp[2] - off[c]
         dg = 0.0
         for a in range(3):
             dg += n[a] * ((1.0 - sc) * dq[6 * i + a] + sc * dq[6 * j + a])
-        if dg < 0.0:
+        if dg < 0.0:  # a closing gap (the gap itself is needed only then)
+            _surface_displacement(i, j, sc, n, radius, dxw, dthw, dp)
+            g = gap0[c] + n[0] * dp[0] + n[1] * dp[1] + n[2] * dp[2] - off[c]
             alpha = min(alpha, 0.9 * g / (-dg))
     return alpha
