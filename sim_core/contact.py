@@ -211,9 +211,19 @@ def contact_terms(elem, s, nrm, t1, t2, gap0, off, lam_lag, kap_c, radius, mu, k
         if not assemble:
             continue
         _rows(R, i, j, sc, n, n, radius, rows[0])
+        hn = kc * ddb
+        if cf == 0.0:
+            # no friction (a facet-neighbour plane, a row new to contact): the normal part alone,
+            # the same sums as below without their two zero products
+            for a in range(12):
+                hr[a] = hn * rows[0, a]
+            for a in range(12):
+                r0a = rows[0, a]
+                for bb in range(a + 1):
+                    band[o + a, a - bb] += r0a * hr[bb]
+            continue
         _rows(R, i, j, sc, t1[c], n, radius, rows[1])
         _rows(R, i, j, sc, t2[c], n, radius, rows[2])
-        hn = kc * ddb
         # friction Hessian cf [f1' e e^T + f1/y (I - e e^T)], e = u/|u|
         h11 = cf * fy
         h22 = cf * fy

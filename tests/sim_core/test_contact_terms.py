@@ -109,6 +109,37 @@ def test_the_residual_is_the_derivative_of_the_potential(seed: int) -> None:
             assert resid[6 * i + a] == pytest.approx(fd, rel=1e-5, abs=1e-6 * np.abs(resid).max())
 
 
+def _dense(band: np.ndarray) -> np.ndarray:
+    """The symmetric matrix of a lower band (band[r, t] = A[r, r - t])."""
+    N = band.shape[0]
+    A = np.zeros((N, N))
+    for r in range(N):
+        for t in range(min(band.shape[1], r + 1)):
+            A[r, r - t] = A[r - t, r] = band[r, t]
+    return A
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_the_band_is_the_derivative_of_the_residual(seed: int) -> None:
+    """The translation block of the Hessian against central differences of the residual's
+    translation rows (the gap and slip are linear in the translations, so the Hessian there is
+    exact), over constraints with and without friction, inside the barrier and moved into it."""
+    rng = np.random.default_rng(seed)
+    c, R = _contact_set(rng), _frames(rng)
+    dxw, dthw = _motion(rng, 3e-5)
+    _, resid, band, _ = _call(c, R, dxw, dthw)
+    H = _dense(band)
+    tr = [6 * i + a for i in range(N_NODES) for a in range(3)]
+    h = 1e-11
+    fd = np.empty((len(tr), len(tr)))
+    for col, q in enumerate(tr):
+        xp, xm = dxw.copy(), dxw.copy()
+        xp[q // 6, q % 6] += h
+        xm[q // 6, q % 6] -= h
+        fd[:, col] = (_call(c, R, xp, dthw)[1][tr] - _call(c, R, xm, dthw)[1][tr]) / (2 * h)
+    np.testing.assert_allclose(H[np.ix_(tr, tr)], fd, rtol=1e-4, atol=1e-6 * np.abs(fd).max())
+
+
 def test_constraints_past_the_barrier_without_friction_add_nothing() -> None:
     """Removing the frictionless constraints beyond the barrier leaves the potential, residual
     and band bit for bit as they were; their forces are zero."""
