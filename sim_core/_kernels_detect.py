@@ -25,7 +25,7 @@ from sim_core.contact import _tangent_basis
 
 __all__ = ["capsule_rows", "behind_inlet", "skin_update", "select_rows", "neighbour_probes",
            "plan_row_queries", "store_row_answers", "answer_mesh_rows", "mesh_neighbour_planes", "detect_mesh", "unique_probe_rows", "expand_probe_rows", "neighbour_planes", "plane_gaps", "append_planes", "predictor_closes_gap", "any_below",
-           "active_contacts", "step_motion"]
+           "active_contacts", "step_motion", "twin_constraints"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -490,6 +490,50 @@ def append_planes(p, radius, lag_normal, elem, s, point, normal, t1, t2, gap, su
     return o_elem, o_s, o_pt, o_n, o_t1, o_t2, o_gap, o_sub, o_lag, o_fric
 
 
+@njit(cache=True, error_model="numpy")
+def twin_constraints(elem, s, nrm, t1, gap0, off, lag, kappa, m):
+    """Identical constraints of a set (`ContactSet.twin`): -w for the first of w constraints whose
+    every input to `contact_terms` is equal (element, parameter, normal, frame, gap, barrier
+    origin and stiffness, friction force), the index of that first one for the others.
+
+    They arise where a sub-capsule's witness lies at its start or end (t = 0 or 1): the same
+    point as the boundary-point row there, answered from the same sample, so every input is equal
+    bit for bit, and so are the facet-neighbour planes of the two. Only parameters on a
+    sub-capsule boundary (s m an integer) can coincide; those are chained per element and
+    boundary and compared exactly (in a contact step of the insertion ~40 % of the constraints
+    in or near the barrier are such twins)."""
+    k = elem.shape[0]
+    twin = np.full(k, -1, np.int64)
+    if k == 0:
+        return twin
+    n_el = 0
+    for c in range(k):
+        n_el = max(n_el, elem[c] + 1)
+    head = np.full(n_el * (m + 1), -1, np.int64)
+    nxt = np.full(k, -1, np.int64)
+    for c in range(k):
+        x = s[c] * m
+        j = int(math.floor(x)) if 0.0 <= x <= m else -1
+        if j < 0 or x != j:
+            continue
+        site = elem[c] * (m + 1) + j
+        r = head[site]
+        while r >= 0:
+            if (s[r] == s[c] and gap0[r] == gap0[c] and off[r] == off[c] and lag[r] == lag[c]
+                    and kappa[r] == kappa[c] and nrm[r, 0] == nrm[c, 0] and nrm[r, 1] == nrm[c, 1]
+                    and nrm[r, 2] == nrm[c, 2] and t1[r, 0] == t1[c, 0] and t1[r, 1] == t1[c, 1]
+                    and t1[r, 2] == t1[c, 2]):
+                break
+            r = nxt[r]
+        if r >= 0:
+            twin[c] = r
+            twin[r] -= 1
+        else:
+            nxt[c] = head[site]
+            head[site] = c
+    return twin
+
+
 # ---------------------------------------------------------------------- step bookkeeping
 
 
@@ -595,7 +639,7 @@ def detect_mesh(p, m, inlet_p, inlet_d, radius, cdist, skin_margin, lag_normal, 
     constraints (`select_rows`), their facet-neighbour planes (`mesh_neighbour_planes`,
     `append_planes`), barrier origins and stiffnesses, with the same arithmetic as the Python
     chain. Returns (smallest sub-capsule clearance, rows queried, elem, sub, s, point, normal,
-    t1, t2, gap0, off, lag (friction), kappa), the constraint arrays empty when none is near."""
+    t1, t2, gap0, off, lag (friction), kappa, twin), the constraint arrays empty when none is near."""
     n_el = p.shape[0] - 1
     elems = np.arange(n_el)
     km = n_el * m
@@ -628,4 +672,5 @@ def detect_mesh(p, m, inlet_p, inlet_d, radius, cdist, skin_margin, lag_normal, 
     for i in range(k):
         off[i] = min(0.0, gap[i] - 0.1 * barrier)
         kappa[i] = 2.0 * min(lag[i], kappa_cap) / barrier
-    return min_clear, idx.shape[0], elem, sub, s_par, point, normal, t1, t2, gap, off, fric, kappa
+    twin = twin_constraints(elem, s_par, normal, t1, gap, off, fric, kappa, m)
+    return min_clear, idx.shape[0], elem, sub, s_par, point, normal, t1, t2, gap, off, fric, kappa, twin

@@ -41,7 +41,9 @@ class ContactSet:
     elem: element index; sub: sub-capsule slot (elem * subdivisions + k); s: parameter along the
     element in [0, 1]; point: wall point (world); normal/t1/t2: contact frame (world, normal into the
     lumen); gap0: clearance at detection (m); off: barrier origin (m, <= 0); lag: normal force of the previous step (N),
-    the friction cone radius / mu; force: (normal, friction t1, friction t2) on the catheter (N).
+    the friction cone radius / mu; twin: -w for a constraint that stands for w identical ones, the
+    index of that one for the others (`contact_terms`); force: (normal, friction t1, friction t2)
+    on the catheter (N).
     """
 
     elem: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
@@ -55,6 +57,7 @@ class ContactSet:
     off: np.ndarray = field(default_factory=lambda: np.zeros(0))
     kappa: np.ndarray = field(default_factory=lambda: np.zeros(0))
     lag: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    twin: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     force: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @property
@@ -141,7 +144,7 @@ def _surface_displacement(i, j, sc, n, radius, dxw, dthw, dp):
 
 
 @njit(cache=True, error_model="numpy")
-def contact_terms(elem, s, nrm, t1, t2, gap0, off, lam_lag, kap_c, radius, mu, kappa, ghat, eps,
+def contact_terms(elem, s, nrm, t1, t2, gap0, off, lam_lag, kap_c, twin, radius, mu, kappa, ghat, eps,
                   R, dxw, dthw, resid, band, assemble, force_out):
     """Contact potential (J); adds the contact forces to the residual and (if assemble) the
     Hessian to the lower band. Returns +inf if a gap is not positive (infeasible iterate).
@@ -151,6 +154,11 @@ def contact_terms(elem, s, nrm, t1, t2, gap0, off, lam_lag, kap_c, radius, mu, k
     (off, ghat) with off = min(0, gap0 - ghat/10) (so a detected penetration is pushed back out);
     friction mu lambda_lag f0(|u_t|) with the tangential slip u_t of the surface point over the step.
     force_out (k,3) = (normal force, friction t1, friction t2) on the catheter (N).
+
+    twin (k,): -w for a constraint standing for w identical ones (every input equal: the rows of
+    a sub-capsule witness at its start and of the boundary point there, `twin_constraints`),
+    the index of that constraint (earlier in the set) for each of the others, which take its
+    forces; its terms count w times (w = 1: the arithmetic of a lone constraint, bit for bit).
     """
     k = elem.shape[0]
     rows = np.empty((3, 12))
@@ -163,6 +171,13 @@ def contact_terms(elem, s, nrm, t1, t2, gap0, off, lam_lag, kap_c, radius, mu, k
         j = i + 1
         sc = s[c]
         n = nrm[c]
+        tw = twin[c]
+        if tw >= 0:  # an identical constraint earlier in the set has the terms of both
+            force_out[c, 0] = force_out[tw, 0]
+            force_out[c, 1] = force_out[tw, 1]
+            force_out[c, 2] = force_out[tw, 2]
+            continue
+        w = -float(tw)
         cf = mu * lam_lag[c]
         if cf == 0.0:
             # no friction and (usually: most constraints are within the constraint distance but
@@ -185,12 +200,12 @@ def contact_terms(elem, s, nrm, t1, t2, gap0, off, lam_lag, kap_c, radius, mu, k
         b, db, ddb = _barrier(g, ghat - off[c])
         kc = max(kappa, kap_c[c])
         fn = -kc * db
-        phi += kc * b
+        phi += w * (kc * b)
         u1 = t1[c, 0] * dp[0] + t1[c, 1] * dp[1] + t1[c, 2] * dp[2]
         u2 = t2[c, 0] * dp[0] + t2[c, 1] * dp[1] + t2[c, 2] * dp[2]
         y = math.sqrt(u1 * u1 + u2 * u2)
         f0, f1, df1 = _friction(y, eps)
-        phi += cf * f0
+        phi += w * (cf * f0)
         # friction force on the catheter: -cf f1(y) u/|u|  (f1(y)/y -> 2/eps as y -> 0)
         fy = f1 / y if y > 1e-300 else 2.0 / eps
         ft1 = -cf * fy * u1
@@ -204,14 +219,14 @@ def contact_terms(elem, s, nrm, t1, t2, gap0, off, lam_lag, kap_c, radius, mu, k
         # the rows are linear in their direction: the residual takes the row of the total force
         # F = fn n + ft1 t1 + ft2 t2 (one row instead of three weighted ones)
         for a in range(3):
-            fw[a] = fn * n[a] + ft1 * t1[c, a] + ft2 * t2[c, a]
+            fw[a] = w * (fn * n[a] + ft1 * t1[c, a] + ft2 * t2[c, a])
         _rows(R, i, j, sc, fw, n, radius, hr)
         for a in range(12):
             resid[o + a] -= hr[a]
         if not assemble:
             continue
         _rows(R, i, j, sc, n, n, radius, rows[0])
-        hn = kc * ddb
+        hn = w * kc * ddb
         if cf == 0.0:
             # no friction (a facet-neighbour plane, a row new to contact): the normal part alone,
             # the same sums as below without their two zero products
@@ -225,13 +240,14 @@ def contact_terms(elem, s, nrm, t1, t2, gap0, off, lam_lag, kap_c, radius, mu, k
         _rows(R, i, j, sc, t1[c], n, radius, rows[1])
         _rows(R, i, j, sc, t2[c], n, radius, rows[2])
         # friction Hessian cf [f1' e e^T + f1/y (I - e e^T)], e = u/|u|
-        h11 = cf * fy
-        h22 = cf * fy
+        cw = w * cf
+        h11 = cw * fy
+        h22 = cw * fy
         h12 = 0.0
         if y > 1e-300:
             e1 = u1 / y
             e2 = u2 / y
-            d = cf * (df1 - fy)
+            d = cw * (df1 - fy)
             h11 += d * e1 * e1
             h22 += d * e2 * e2
             h12 = d * e1 * e2

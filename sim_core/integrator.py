@@ -255,7 +255,7 @@ def _failed(info, it):
 @njit(cache=True, nogil=True, error_model="numpy")
 def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
                  dt, alpha, beta, static, hmode,
-                 c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_force, radius, mu, kappa_factor, ghat, eps,
+                 c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, c_force, radius, mu, kappa_factor, ghat, eps,
                  max_iter, tol_x, tol_r, max_rot_step, max_dx_step, max_backtracks, freeze_distance, chord_below,
                  grad, band, kn, chol, dq, tmp, nm, mm, dxw, dthb, dthw, resid, info):
     """Minimise the step's incremental potential by Newton + feasible backtracking line search.
@@ -298,7 +298,7 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
             # factor of the last iteration's matrix is enough to tell. Its (chord) increment
             # below a tenth of the tolerance ends the solve without this iteration's contact
             # tangent and factorisation (see the module docstring)
-            phi_c = contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa,
+            phi_c = contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, radius, mu, kappa,
                                   ghat, eps, R, dxw, dthw, resid, band, False, c_force)
             if not phi_c < math.inf:
                 return _failed(info, it)
@@ -317,10 +317,10 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
                     dmax = max(dmax, band[6 * i + a, 0])
             kappa = kappa_factor * dmax
         if chord:  # not converged after all: the contact tangent (its forces are in resid already)
-            contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa, ghat, eps,
+            contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, radius, mu, kappa, ghat, eps,
                           R, dxw, dthw, w1, band, True, c_force)
         else:
-            phi_c = contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa,
+            phi_c = contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, radius, mu, kappa,
                                   ghat, eps, R, dxw, dthw, resid, band, True, c_force)
             if not phi_c < math.inf:
                 return _failed(info, it)
@@ -354,7 +354,7 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
         ls_mode = 0 if (freeze or hmode != 1) else 1
         step, e_fresh, fresh, accepted, phi_acc = _line_search(
             p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
-            dt, alpha, beta, static, c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_force,
+            dt, alpha, beta, static, c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, c_force,
             radius, mu, kappa, ghat, eps, phi0, dq, resid, max_backtracks,
             grad, band, kn, nm, mm, dxw, dthb, dthw, tmp, p_try, R_try, w1, w2, ls_mode, kdq, freeze)
         use_kn = freeze and fresh
@@ -376,7 +376,7 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
         w1[:] = 0.0
         _base_rows(p, R, p_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0, dt, alpha, beta, kn,
                    dxw, dthb, w1)
-        contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa, ghat, eps,
+        contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, radius, mu, kappa, ghat, eps,
                       R, dxw, dthw, w1, band, False, c_force)
         for r in range(6):
             resid[r] = w1[r]
@@ -385,7 +385,7 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
         _residual(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
                   dt, alpha, beta, static, 0, grad, band, kn, dq, tmp, nm, mm, dxw, dthb, dthw, resid, False,
                   False, 0.0, kdq, False, False)
-        contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa, ghat, eps,
+        contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, radius, mu, kappa, ghat, eps,
                       R, dxw, dthw, resid, band, False, c_force)
         fres = 0.0
         for r in range(6, N):
@@ -399,7 +399,7 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
 
 @njit(cache=True, error_model="numpy")
 def _line_search(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
-                 dt, alpha, beta, static, c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_force,
+                 dt, alpha, beta, static, c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, c_force,
                  radius, mu, kappa, ghat, eps, phi0, dq, resid, max_backtracks,
                  grad, band, kn, nm, mm, dxw, dthb, dthw, tmp, p_try, R_try, w1, w2, tangent_mode, kdq,
                  gradient_only):
@@ -433,7 +433,7 @@ def _line_search(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
             for a in range(3):
                 dxw[i, a] = p_try[i, a] - p_n[i, a]
         m_try = _merit_rest(dxw, dthb, v_n, w_n, mass, inertia, f_ext, dt, alpha, beta, static, kn, w2, kdq)
-        c_try = contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, radius, mu, kappa, ghat, eps,
+        c_try = contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, radius, mu, kappa, ghat, eps,
                               R_try, dxw, dthw, tmp, band, False, c_force)
         phi = e_try + m_try + c_try
         if phi <= phi0 + 1e-4 * step * slope or abs(phi - phi0) <= 1e-13 * abs(phi0) + 1e-18:

@@ -259,6 +259,10 @@ class Simulation:
         #: the Newton guess extrapolates the mean of the last two steps' velocities (see
         #: `_prepare_guess`); False: the last step's alone
         self.guess_velocity_average = True
+        #: identical constraints (a sub-capsule witness at its start or end and the boundary-point
+        #: row there) are evaluated once with their multiplicity (`DK.twin_constraints`; the same
+        #: potential to rounding); False: each on its own
+        self.merge_twin_constraints = True
         self._skin: dict[str, np.ndarray] | None = None  # detection cache (see _query_rows)
         self._pinned: tuple[np.ndarray, ...] | None = None  # planes of a retried step
         self.detection_skin = True  # False: query every row every step (same results, slower)
@@ -546,7 +550,7 @@ class Simulation:
         ok = solve_newton(g.p, g.R, s.p, s.R, s.v, s.w, m.mass, m.inertia, self._f_ext, m.l0, m.Cg, m.Ck,
                           m.gam0, m.kap0, self.dt, self.rayleigh_mass, self.rayleigh_stiffness, static,
                           2 if static else (hmode or 1),
-                          c.elem, c.s, c.normal, c.t1, c.t2, c.gap0, c.off, c.lag, c.kappa, c.force, m.radius,
+                          c.elem, c.s, c.normal, c.t1, c.t2, c.gap0, c.off, c.lag, c.kappa, c.twin, c.force, m.radius,
                           self.friction, st.kappa_factor, self.barrier_distance, eps,
                           st.max_iter, st.tol_x, st.tol_r, st.max_rot_step,
                           st.max_dx_step if (self.vessel is not None and not static) else math.inf,
@@ -795,12 +799,14 @@ class Simulation:
         # the barrier needs a positive gap: a penetration left by the previous step's planes (wall
         # curvature, normal changes; micrometres) moves the barrier origin below it, so it is pushed out
         off = np.minimum(0.0, gap - 0.1 * self.barrier_distance)
+        # the adaptive barrier stiffness follows the last normal force, capped: uncapped, a large
+        # force stiffens the barrier, which makes the next force larger (a runaway to 1e24 N)
+        kappa = 2.0 * np.minimum(lag, KAPPA_FORCE_CAP_N) / self.barrier_distance
         self._cset = ContactSet(
             elem=elem, sub=sub, s=s_par, point=point, normal=normal, t1=t1, t2=t2, gap0=gap, off=off,
-            lag=fric, force=np.zeros((elem.size, 3)),
-            # the adaptive barrier stiffness follows the last normal force, capped: uncapped, a large
-            # force stiffens the barrier, which makes the next force larger (a runaway to 1e24 N)
-            kappa=2.0 * np.minimum(lag, KAPPA_FORCE_CAP_N) / self.barrier_distance)
+            lag=fric, force=np.zeros((elem.size, 3)), kappa=kappa,
+            twin=DK.twin_constraints(elem, s_par, normal, t1, gap, off, fric, kappa, self.subdivisions)
+            if self.merge_twin_constraints else np.full(elem.size, -1, np.int64))
 
     def _skin_for(self, n: int) -> dict[str, np.ndarray]:
         """The detection's skin cache (`_query_rows`) for n rows: a new one, whose every row is
@@ -818,15 +824,18 @@ class Simulation:
         sk, p = self._skin_for(2 * (self.model.n - 1) * self.subdivisions + 1), self.state.p
         sheath, mesh, capsule = self._mesh_rows
         (self._min_clearance, queried, elem, sub, s_par, point, normal, t1, t2, gap, off, fric,
-         kappa) = DK.detect_mesh(p, self.subdivisions, self._inlet_p, self._inlet_d, self.model.radius,
+         kappa, twin) = DK.detect_mesh(p, self.subdivisions, self._inlet_p, self._inlet_d, self.model.radius,
                                  self._constraint_distance(), SKIN_MARGIN_M, self._lag_normal, sk["clear"], sk["t"],
                                  sk["point"], sk["normal"], sk["acc"], sk["p"], sk["behind"], sk["need"],
                                  NEIGHBOUR_GAP, NEIGHBOUR_PROBE, NEIGHBOUR_COS, NEIGHBOUR_GAP + NEIGHBOUR_PROBE,
                                  self.barrier_distance, KAPPA_FORCE_CAP_N, *sheath, *mesh, *capsule)
         self.stats.queried = int(queried)
+        if not self.merge_twin_constraints:
+            twin[:] = -1
         if elem.size:
             self._cset = ContactSet(elem=elem, sub=sub, s=s_par, point=point, normal=normal, t1=t1, t2=t2,
-                                    gap0=gap, off=off, lag=fric, force=np.zeros((elem.size, 3)), kappa=kappa)
+                                    gap0=gap, off=off, lag=fric, force=np.zeros((elem.size, 3)), kappa=kappa,
+                                    twin=twin)
 
     def _neighbour_planes(self, elem: np.ndarray, s_par: np.ndarray, normal: np.ndarray, gap: np.ndarray,
                           sub: np.ndarray) -> tuple[np.ndarray, ...]:

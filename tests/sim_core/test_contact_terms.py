@@ -2,10 +2,11 @@
 
 A contact set mixes constraints inside the barrier, beyond it, with and without friction, and
 constraints that the iterate's motion carries from beyond the barrier into it. The compiled
-kernel takes a short path for frictionless constraints clearly past the barrier's end; these
-tests check that the potential equals an independent numpy evaluation, that the residual is its
-derivative, that the constraints it skips contribute exactly nothing, and that the step bound
-keeps every gap positive.
+kernel takes a short path for frictionless constraints clearly past the barrier's end and counts
+identical constraints (twins) once with their multiplicity; these tests check that the potential
+equals an independent numpy evaluation, that the residual and band are its derivatives, that the
+constraints it skips contribute exactly nothing, that twins give what the separate constraints
+give, and that the step bound keeps every gap positive.
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import numpy as np
 import pytest
 
 from sim_core import _kernels as K
+from sim_core._kernels_detect import twin_constraints
 from sim_core.contact import contact_terms, max_feasible_step, tangent_basis
 
 N_NODES = 8
@@ -51,7 +53,8 @@ def _call(c: dict, R: np.ndarray, dxw: np.ndarray, dthw: np.ndarray, assemble: b
           ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
     resid, band = np.zeros(6 * N_NODES), np.zeros((6 * N_NODES, 12))
     force = np.full((c["elem"].size, 3), np.nan)
-    phi = contact_terms(c["elem"], c["s"], c["n"], c["t1"], c["t2"], c["gap0"], c["off"], c["lag"], c["kap"],
+    twin = c.get("twin", np.full(c["elem"].size, -1, np.int64))
+    phi = contact_terms(c["elem"], c["s"], c["n"], c["t1"], c["t2"], c["gap0"], c["off"], c["lag"], c["kap"], twin,
                         RADIUS, MU, kappa, GHAT, EPS, R, dxw, dthw, resid, band, assemble, force)
     return phi, resid, band, force
 
@@ -195,3 +198,52 @@ def test_the_feasible_step_keeps_every_gap_positive(seed: int) -> None:
     assert closing.any() and 0.0 < alpha < 1.0
     assert alpha == pytest.approx(min(1.0, float(np.min(0.9 * g[closing] / -dg[closing]))), rel=1e-12)
     assert np.all(g + alpha * dg > 0.0)
+
+
+def _with_twins(c: dict, rng: np.random.Generator, m: int = 4) -> tuple[dict, np.ndarray]:
+    """The set with a copy of some constraints appended (on sub-capsule boundaries, where
+    `twin_constraints` looks), and which originals the copies repeat."""
+    c = dict(c)
+    c["s"] = np.round(c["s"] * m) / m  # every parameter on a sub-capsule boundary
+    pick = rng.choice(c["elem"].size, size=c["elem"].size // 3, replace=False)
+    pick[:3] = (0, 1, 2)
+    out = {key: np.ascontiguousarray(np.concatenate([v, v[pick]])) for key, v in c.items()}
+    # a near-twin: one bit of its gap differs, so it stays a constraint of its own
+    out["gap0"][-1] = np.nextafter(out["gap0"][-1], 1.0)
+    return out, pick
+
+
+def test_twin_constraints_finds_exactly_the_identical_constraints() -> None:
+    rng = np.random.default_rng(11)
+    c, pick = _with_twins(_contact_set(rng), rng)
+    k0 = c["elem"].size - pick.size
+    twin = twin_constraints(c["elem"], c["s"], c["n"], c["t1"], c["gap0"], c["off"], c["lag"], c["kap"], 4)
+    expected = np.full(c["elem"].size, -1, np.int64)
+    for copy, orig in enumerate(pick[:-1]):
+        expected[k0 + copy] = orig
+        expected[orig] -= 1
+    assert np.array_equal(twin, expected)
+    # off a sub-capsule boundary no constraint is a twin, even when identical
+    c["s"] = np.full_like(c["s"], 0.3)
+    assert np.all(twin_constraints(c["elem"], c["s"], c["n"], c["t1"], c["gap0"], c["off"], c["lag"], c["kap"],
+                                   4) == -1)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_twins_count_as_the_separate_constraints(seed: int) -> None:
+    """A set with duplicated constraints: evaluated with the twins found, the potential,
+    residual, band and every constraint's forces equal those of the same set with each
+    constraint on its own (to rounding: w x instead of x + x)."""
+    rng = np.random.default_rng(seed)
+    c, _ = _with_twins(_contact_set(rng), rng)
+    R = _frames(rng)
+    dxw, dthw = _motion(rng, 2e-6)
+    phi1, resid1, band1, force1 = _call(c, R, dxw, dthw)
+    assert np.isfinite(phi1) and np.all(force1[:, 0] >= 0.0) and np.any(force1[:, 0] > 0.0)
+    c["twin"] = twin_constraints(c["elem"], c["s"], c["n"], c["t1"], c["gap0"], c["off"], c["lag"], c["kap"], 4)
+    assert (c["twin"] >= 0).sum() > 10
+    phi2, resid2, band2, force2 = _call(c, R, dxw, dthw)
+    assert phi2 == pytest.approx(phi1, rel=1e-13)
+    np.testing.assert_allclose(resid2, resid1, rtol=0, atol=1e-13 * np.abs(resid1).max())
+    np.testing.assert_allclose(band2, band1, rtol=0, atol=1e-13 * np.abs(band1).max())
+    assert np.array_equal(force2, force1)
