@@ -17,6 +17,7 @@ import numpy as np
 
 from sim_core import _kernels as K
 from sim_core import _kernels_detect as DK
+from sim_core import _kernels_fused as FK
 from sim_core import _kernels_step as SK
 from sim_core.beam import BeamModel, BeamState, rest_configuration
 from sim_core.contact import ContactSet
@@ -118,6 +119,7 @@ class StepStats:
     substeps: int = 1
     retries: int = 0
     queried: int = 0
+    fused: bool = False  # the step ran as one compiled call (`Simulation.fused_step`)
 
 
 @dataclass(frozen=True)
@@ -263,6 +265,10 @@ class Simulation:
         #: row there) are evaluated once with their multiplicity (`DK.twin_constraints`; the same
         #: potential to rounding); False: each on its own
         self.merge_twin_constraints = True
+        #: the common step in a mesh vessel (no sub-steps) runs as one compiled call
+        #: (`FK.mesh_step`: the same kernels in the same order, bit-for-bit the Python chain's
+        #: results); False: the Python chain always
+        self.fused_step = True
         self._skin: dict[str, np.ndarray] | None = None  # detection cache (see _query_rows)
         self._pinned: tuple[np.ndarray, ...] | None = None  # planes of a retried step
         self.detection_skin = True  # False: query every row every step (same results, slower)
@@ -333,6 +339,9 @@ class Simulation:
         self._contact_src = None
         self._internal = np.zeros((self.model.n - 1, 6))
         self._v_prev, self._w_prev = np.zeros((self.model.n, 3)), np.zeros((self.model.n, 3))
+        # a step's start: the slots' forces and the previous velocities (`_advance_checked`, `_fused`)
+        self._lag0 = np.zeros_like(self._lag_normal)
+        self._v_prev0, self._w_prev0 = np.zeros((self.model.n, 3)), np.zeros((self.model.n, 3))
         self.stats = StepStats()
         self._detect()
 
@@ -402,6 +411,7 @@ class Simulation:
             t0 = time.perf_counter()
             self.stats.substeps = 1
             self.stats.retries = 0
+            self.stats.fused = False
             if self._auto_speed is not None:
                 # in place: _p_target is never handed out (gripper_pose copies it)
                 SK.advance_along(self._p_target, self._R_target, self._auto_speed * self.dt)
@@ -417,12 +427,16 @@ class Simulation:
         """`_advance`, then detection at the result; a row found deeper than PENETRATION_RETRY_M in
         the wall (a facet none of the step's planes covered) pins its wall plane and the step is
         solved again from its start with it, up to MAX_PLANE_RETRIES times."""
-        start, lag0, cset0 = self._start, self._lag_normal.copy(), self._cset
-        start.copy_from(self.state)
+        start, lag0, cset0 = self._start, self._lag0, self._cset
+        fused = self._fused()  # the first attempt done in one compiled call (keeps start and lag0)
+        if not fused:
+            start.copy_from(self.state)
+            lag0[:] = self._lag_normal
         try:
             for attempt in range(MAX_PLANE_RETRIES + 1):
-                self._advance()
-                self._detect()
+                if attempt or not fused:
+                    self._advance()
+                    self._detect()
                 c = self._cset
                 if attempt == MAX_PLANE_RETRIES or not DK.any_below(c.gap0, -PENETRATION_RETRY_M):
                     return
@@ -443,6 +457,44 @@ class Simulation:
             if self._pinned is not None:
                 self._pinned = None
                 self._detect()  # the next step's constraints, without this step's pins
+
+    def _fused(self) -> bool:
+        """`_advance` then `_detect` in one compiled call (`FK.mesh_step`) where `_detect` takes
+        `_detect_mesh` and the step needs no sub-steps; also keeps the step's start in `_start` and
+        `_lag0`. Returns False, having changed nothing, where it does not apply or the step is to
+        be redone in sub-steps (the Python chain then runs it from the start)."""
+        if not (self.fused_step and self._mesh_rows is not None and self._capsule_starts
+                and self._introducer is not None and self.detection_skin and self._pinned is None):
+            return False
+        sk = self._skin  # made by the detection after the last step (or the reset)
+        if sk is None or sk["clear"].shape[0] != 2 * (self.model.n - 1) * self.subdivisions + 1:
+            return False
+        m, s, ws, c, st, g, sv = self.model, self.state, self._ws, self._cset, self.settings, self._guess, self._saved
+        start = self._start
+        sheath, mesh, capsule = self._mesh_rows
+        code, active, force, detected = FK.mesh_step(
+            s.p, s.R, s.v, s.w, start.p, start.R, start.v, start.w, sv.p, sv.R, sv.v, sv.w, g.p, g.R, g.v, g.w,
+            self._v_prev, self._w_prev, self._v_prev0, self._w_prev0, self._lag_normal, self._lag0,
+            self._p_target, self._R_target, self.dt, self.guess_follows_gripper, self.guess_velocity_average,
+            self._dp0, self._shift, self._f_ext, self._f_user, self.gravity, m.mass, m.inertia, m.l0, m.Cg, m.Ck,
+            m.gam0, m.kap0, self.rayleigh_mass, self.rayleigh_stiffness,
+            c.elem, c.sub, c.s, c.normal, c.t1, c.t2, c.gap0, c.off, c.lag, c.kappa, c.twin, c.force, m.radius,
+            self.friction, st.kappa_factor, self.barrier_distance, self.stick_velocity * self.dt,
+            st.max_iter, st.tol_x, st.tol_r, st.max_rot_step, st.max_dx_step, st.max_backtracks,
+            st.freeze_distance, st.chord_below, ws.grad, ws.band, ws.kn, ws.chol, ws.dq, ws.tmp,
+            ws.nm, ws.mm, ws.dxw, ws.dthb, ws.dthw, ws.resid, ws.info, st.max_speed, *self._wrench_src,
+            MAX_STEP_MOTION_M, self.subdivisions, self._inlet_p, self._inlet_d, self._constraint_distance(),
+            SKIN_MARGIN_M, sk["clear"], sk["t"], sk["point"], sk["normal"], sk["acc"], sk["p"], sk["behind"],
+            sk["need"], NEIGHBOUR_GAP, NEIGHBOUR_PROBE, NEIGHBOUR_COS, NEIGHBOUR_GAP + NEIGHBOUR_PROBE,
+            self.barrier_distance, KAPPA_FORCE_CAP_N, *sheath, *mesh, *capsule)
+        if code != FK.DONE:
+            return False
+        self.stats.fused = True
+        self._commit_outputs((active, force))
+        self._min_clearance = math.inf
+        self._cset = _NO_CONSTRAINTS
+        self._take_detection(detected)
+        return True
 
     def _advance(self) -> None:
         """One step of dt from the current state and constraint set (no detection after it)."""
@@ -573,14 +625,17 @@ class Simulation:
         raise SimulationDiverged(f"step {self.step_index + 1} (t = {self.time + self.dt:.6g} s): {reason}; "
                                  f"state restored to step {self.step_index}; reduce dt or the gripper speed")
 
-    def _commit_outputs(self) -> None:
+    def _commit_outputs(self, kept: tuple[int, np.ndarray] | None = None) -> None:
+        """The committed solve's outputs; ``kept``: what `SK.keep_outputs` returned for it, if
+        called already (`_fused`)."""
         ws, c, s = self._ws, self._cset, self.state
         # the wrench's torque (world) and the active contacts are made when first asked for (a
         # step's outputs are mostly not read: ~25 us a contact step): their sources are kept, with
         # each slot's total normal force over its planes (the next step's friction and barrier).
         # The constraint arrays are replaced, not written, by the next detection; the forces are
         # written by any later solve of this set (a rejected one too): a copy
-        active, force = SK.keep_outputs(ws.resid, s.R, self._lag_normal, c.sub, c.force, *self._wrench_src)
+        active, force = kept or SK.keep_outputs(ws.resid, s.R, self._lag_normal, c.sub, c.force,
+                                                *self._wrench_src)
         self._base_wrench = None
         self._internal = None  # element stresses: computed on demand at the committed state
         self._contact_src = (c, force) if active else None
@@ -823,12 +878,16 @@ class Simulation:
         one compiled call (`DK.detect_mesh`: the same rows, queries and constraints)."""
         sk, p = self._skin_for(2 * (self.model.n - 1) * self.subdivisions + 1), self.state.p
         sheath, mesh, capsule = self._mesh_rows
+        self._take_detection(DK.detect_mesh(
+            p, self.subdivisions, self._inlet_p, self._inlet_d, self.model.radius, self._constraint_distance(),
+            SKIN_MARGIN_M, self._lag_normal, sk["clear"], sk["t"], sk["point"], sk["normal"], sk["acc"], sk["p"],
+            sk["behind"], sk["need"], NEIGHBOUR_GAP, NEIGHBOUR_PROBE, NEIGHBOUR_COS,
+            NEIGHBOUR_GAP + NEIGHBOUR_PROBE, self.barrier_distance, KAPPA_FORCE_CAP_N, *sheath, *mesh, *capsule))
+
+    def _take_detection(self, detected: tuple[Any, ...]) -> None:
+        """The constraint set (and smallest clearance, rows queried) from `DK.detect_mesh`'s outputs."""
         (self._min_clearance, queried, elem, sub, s_par, point, normal, t1, t2, gap, off, fric,
-         kappa, twin) = DK.detect_mesh(p, self.subdivisions, self._inlet_p, self._inlet_d, self.model.radius,
-                                 self._constraint_distance(), SKIN_MARGIN_M, self._lag_normal, sk["clear"], sk["t"],
-                                 sk["point"], sk["normal"], sk["acc"], sk["p"], sk["behind"], sk["need"],
-                                 NEIGHBOUR_GAP, NEIGHBOUR_PROBE, NEIGHBOUR_COS, NEIGHBOUR_GAP + NEIGHBOUR_PROBE,
-                                 self.barrier_distance, KAPPA_FORCE_CAP_N, *sheath, *mesh, *capsule)
+         kappa, twin) = detected
         self.stats.queried = int(queried)
         if not self.merge_twin_constraints:
             twin[:] = -1
