@@ -83,6 +83,16 @@ class Publisher(Generic[M]):
             self.count += 1
         return msg
 
+    def put_lazy(self, build: Callable[[], M]) -> M | None:
+        """`put` the message ``build()`` makes, but only build it when it would be sent: with no
+        subscriber known for a stream key (see `put`) the message is counted in ``unmatched`` and
+        not built (a 1 kHz service's message nobody reads cost 20-30 us a tick in the stack).
+        Returns the message as sent, or None when it was not built."""
+        if not self._matching:
+            self.unmatched += 1
+            return None
+        return self.put(build())
+
     def _on_matching(self, status: zenoh.MatchingStatus) -> None:
         self._matching = bool(status.matching)
 

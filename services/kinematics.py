@@ -182,9 +182,10 @@ class KinematicsService(Service):
             self._clipped += int(not res.converged)
         if self.feedback == "fmu" and self.clock == "lockstep":
             self._clips[step] = self.core.last
-        self.pub_joints.put(self._traced(self.core.joint_command(step, sim_time)))
+        # (built only when someone listens: a JointState nobody reads cost ~30 us a tick in the stack)
+        self.pub_joints.put_lazy(lambda: self._traced(self.core.joint_command(step, sim_time)))
         if self.feedback == "none":
-            self.pub_pose.put(self._traced(self.core.gripper_pose(self.core.q, step, sim_time)))
+            self.pub_pose.put_lazy(lambda: self._traced(self.core.gripper_pose(self.core.q, step, sim_time)))
 
     def _traced(self, msg: M, trace_ns: int | None = None) -> M:
         """``msg`` carrying the trace stamp of the command it answers (end-to-end latency): that of

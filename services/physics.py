@@ -200,8 +200,8 @@ class PhysicsService(Service):
         sim, k, t = self.sim, int(self.sim.step_index), float(self.sim.time)
         force, torque = sim.base_wrench()
         base_force, base_torque = to_array(force), to_array(torque)
-        self.pub_wrench.put(BaseWrench(step=k, sim_time=t, trace_ns=trace_ns, force_W=base_force,
-                                       torque_W=base_torque))
+        self.pub_wrench.put_lazy(lambda: BaseWrench(step=k, sim_time=t, trace_ns=trace_ns, force_W=base_force,
+                                                    torque_W=base_torque))
         c = sim.contacts()
         n = len(c.node)
         # the base wrench rides along (schema 3): the forces service then needs no BaseWrench
@@ -213,7 +213,7 @@ class PhysicsService(Service):
             force_W=to_array(c.force if n else _EMPTY_3), base_force_W=base_force, base_torque_W=base_torque))
         if k % self._state_every == 0:
             self._publish_state()
-        self.pub_tick.put(StepTick(step=k, sim_time=t, trace_ns=trace_ns))
+        self.pub_tick.put_lazy(lambda: StepTick(step=k, sim_time=t, trace_ns=trace_ns))
         self._last_contacts = n
 
     def _publish_state(self) -> None:

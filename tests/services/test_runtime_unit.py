@@ -182,6 +182,37 @@ def test_a_put_nobody_subscribes_to_is_not_sent_and_puts_get_through_once_a_subs
         peer.close()
 
 
+def test_a_lazy_put_builds_its_message_only_when_a_subscriber_is_there(hub, endpoint, sim_id):
+    key = keys.topic(sim_id, "t", "lazy")
+    peer = open_session(connect=[endpoint])
+    built: list[int] = []
+
+    def build(step: int) -> StepTick:
+        built.append(step)
+        return StepTick(step=step)
+
+    try:
+        pub = Publisher(peer, key, StepTick, qos="realtime")
+        assert pub.put_lazy(lambda: build(1)) is None
+        assert (built, pub.count, pub.unmatched) == ([], 0, 1)
+        sub = Subscriber(hub, key, StepTick)
+        deadline, step, got = time.monotonic() + 5.0, 1, None
+        while got is None and time.monotonic() < deadline:
+            step += 1
+            pub.put_lazy(lambda: build(step))
+            got = sub.wait(timeout=0.05)
+        assert got is not None and got.step in built  # what arrives was built; nothing else was
+        assert len(built) == pub.count and pub.count + pub.unmatched == step
+        sub.close()
+        pub.close()
+    finally:
+        peer.close()
+    control = Publisher(hub, keys.topic(sim_id, "t", "lazy_control"), SimControl, qos="control")
+    assert control.put_lazy(lambda: SimControl(command="pause")) is not None  # commands: always built and put
+    assert (control.count, control.unmatched) == (1, 0)
+    control.close()
+
+
 def test_commands_and_lockstep_messages_are_put_even_with_no_subscriber_known(session, sim_id):
     key = keys.topic(sim_id, "t", "control")
     for pub in (Publisher(session, key, SimControl, qos="control"),
