@@ -31,22 +31,29 @@ DONE, FAILED, DIVERGED, TOO_FAST, REDO = 0, 1, 2, 3, 4
 
 
 @njit(cache=True, error_model="numpy")
+def _handed_back(code):
+    """`mesh_step`'s return for a step it hands back: the code, no contacts, no detection."""
+    none_f = np.empty((0, 3))
+    none_i = np.empty(0, np.int64)
+    none_1 = np.empty(0)
+    return code, 0, none_f, (np.inf, 0, none_i, none_i, none_1, none_f, none_f, none_f, none_f, none_1, none_1,
+                             none_1, none_1, none_i)
+
+
+@njit(cache=True, error_model="numpy")
 def mesh_step(s_p, s_R, s_v, s_w, st_p, st_R, st_v, st_w, sv_p, sv_R, sv_v, sv_w, g_p, g_R, g_v, g_w,
               v_prev, w_prev, vp0, wp0, lag_normal, lag0, p_target, R_target, dt, follow, smooth, dp0, shift,
               f_ext, f_user, gravity, mass, inertia, l0, Cg, Ck, gam0, kap0, alpha, beta,
               c_elem, c_sub, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, c_force, radius,
               mu, kappa_factor, ghat, eps, max_iter, tol_x, tol_r, max_rot_step, max_dx_step, max_backtracks,
               freeze_distance, chord_below, grad, band, kn, chol, dq, tmp, nm, mm, dxw, dthb, dthw, resid, info,
-              max_speed, wrench_resid, wrench_R, max_motion,
-              m, inlet_p, inlet_d, cdist, skin_margin, sk_clear, sk_t, sk_point, sk_normal, sk_acc, sk_p,
-              sk_behind, sk_need, max_gap, probe, cos_same, max_plane_gap, barrier, kappa_cap,
-              sh_start, sh_d, sh_length, sh_radius, R, t, tri, plane, nfeat, rim, open_c, open_n, origin, h,
-              ncell, nbk, block_of, cell_start, cand, cand_d, pad, max_step, refine_below):
+              max_speed, wrench_resid, wrench_R, max_motion, *detect_args):
     """The step (see the module docstring). Arrays ``s_*`` are the state, ``st_*`` the step's start,
     ``sv_*`` the solve's saved state, ``g_*`` the guess; ``lag0``, ``vp0``, ``wp0`` receive the
     slots' forces and previous velocities at the start; the rest are the arguments of
-    `SK.prepare_guess`, `solve_newton`, `SK.finish_solve`, `SK.keep_outputs` and `DK.detect_mesh`
-    as `Simulation` passes them for a dynamic step in a vessel.
+    `SK.prepare_guess`, `solve_newton`, `SK.finish_solve` and `SK.keep_outputs` as `Simulation`
+    passes them for a dynamic step in a vessel, and ``detect_args`` those of `DK.detect_mesh`
+    after the positions (`Simulation._detect_mesh_args`).
 
     Returns (code, active contacts, the contact forces' copy, `DK.detect_mesh`'s outputs); with a
     code other than DONE the rest are empty and nothing of the caller's changed (but the work
@@ -63,19 +70,14 @@ def mesh_step(s_p, s_R, s_v, s_w, st_p, st_R, st_v, st_w, sv_p, sv_R, sv_v, sv_w
                       mu, kappa_factor, ghat, eps, max_iter, tol_x, tol_r, max_rot_step, max_dx_step,
                       max_backtracks, freeze_distance, chord_below,
                       grad, band, kn, chol, dq, tmp, nm, mm, dxw, dthb, dthw, resid, info)
-    none_f = np.empty((0, 3))
-    none_i = np.empty(0, np.int64)
-    none_1 = np.empty(0)
-    nothing = (np.inf, 0, none_i, none_i, none_1, none_f, none_f, none_f, none_f, none_1, none_1, none_1,
-               none_1, none_i)
     if not ok:
-        return FAILED, 0, none_f, nothing
+        return _handed_back(FAILED)
     vp0[:, :] = v_prev
     wp0[:, :] = w_prev
     status, vmax = SK.finish_solve(g_p, g_R, g_v, g_w, s_p, s_R, s_v, s_w, v_prev, w_prev, dxw, dthb, dt,
                                    False, max_speed)
     if status != 0:  # nothing committed
-        return DIVERGED if status == 1 else TOO_FAST, 0, none_f, nothing
+        return _handed_back(DIVERGED if status == 1 else TOO_FAST)
     active, force = SK.keep_outputs(resid, s_R, lag_normal, c_sub, c_force, wrench_resid, wrench_R)
     moved = DK.step_motion(s_p, sv_p, dthb, radius)
     if moved > max_motion or info[1] == 0.0:
@@ -83,10 +85,5 @@ def mesh_step(s_p, s_R, s_v, s_w, st_p, st_R, st_v, st_w, sv_p, sv_R, sv_v, sv_w
         lag_normal[:] = lag0
         v_prev[:, :] = vp0
         w_prev[:, :] = wp0
-        return REDO, 0, none_f, nothing
-    detected = DK.detect_mesh(s_p, m, inlet_p, inlet_d, radius, cdist, skin_margin, lag_normal, sk_clear, sk_t,
-                              sk_point, sk_normal, sk_acc, sk_p, sk_behind, sk_need, max_gap, probe, cos_same,
-                              max_plane_gap, barrier, kappa_cap, sh_start, sh_d, sh_length, sh_radius, R, t, tri,
-                              plane, nfeat, rim, open_c, open_n, origin, h, ncell, nbk, block_of, cell_start,
-                              cand, cand_d, pad, max_step, refine_below)
-    return DONE, active, force, detected
+        return _handed_back(REDO)
+    return DONE, active, force, DK.detect_mesh(s_p, *detect_args)

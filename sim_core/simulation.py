@@ -330,7 +330,7 @@ class Simulation:
         self.step_index = 0
         # previous normal force per contact slot: sub-capsule witnesses, boundary points, the tip
         # (sized here, so a change of `subdivisions` takes effect at the next reset)
-        self._lag_normal = np.zeros(2 * (self.model.n - 1) * self.subdivisions + 1)
+        self._lag_normal = np.zeros(self._row_count())
         self._skin = None
         self._base_wrench = (np.zeros(3), np.zeros(3))
         self._wrench_src = (np.zeros(6), np.eye(3))
@@ -463,15 +463,13 @@ class Simulation:
         `_detect_mesh` and the step needs no sub-steps; also keeps the step's start in `_start` and
         `_lag0`. Returns False, having changed nothing, where it does not apply or the step is to
         be redone in sub-steps (the Python chain then runs it from the start)."""
-        if not (self.fused_step and self._mesh_rows is not None and self._capsule_starts
-                and self._introducer is not None and self.detection_skin and self._pinned is None):
+        if not (self.fused_step and self._mesh_detection()):
             return False
         sk = self._skin  # made by the detection after the last step (or the reset)
-        if sk is None or sk["clear"].shape[0] != 2 * (self.model.n - 1) * self.subdivisions + 1:
+        if sk is None or sk["clear"].shape[0] != self._row_count():
             return False
         m, s, ws, c, st, g, sv = self.model, self.state, self._ws, self._cset, self.settings, self._guess, self._saved
         start = self._start
-        sheath, mesh, capsule = self._mesh_rows
         code, active, force, detected = FK.mesh_step(
             s.p, s.R, s.v, s.w, start.p, start.R, start.v, start.w, sv.p, sv.R, sv.v, sv.w, g.p, g.R, g.v, g.w,
             self._v_prev, self._w_prev, self._v_prev0, self._w_prev0, self._lag_normal, self._lag0,
@@ -483,10 +481,7 @@ class Simulation:
             st.max_iter, st.tol_x, st.tol_r, st.max_rot_step, st.max_dx_step, st.max_backtracks,
             st.freeze_distance, st.chord_below, ws.grad, ws.band, ws.kn, ws.chol, ws.dq, ws.tmp,
             ws.nm, ws.mm, ws.dxw, ws.dthb, ws.dthw, ws.resid, ws.info, st.max_speed, *self._wrench_src,
-            MAX_STEP_MOTION_M, self.subdivisions, self._inlet_p, self._inlet_d, self._constraint_distance(),
-            SKIN_MARGIN_M, sk["clear"], sk["t"], sk["point"], sk["normal"], sk["acc"], sk["p"], sk["behind"],
-            sk["need"], NEIGHBOUR_GAP, NEIGHBOUR_PROBE, NEIGHBOUR_COS, NEIGHBOUR_GAP + NEIGHBOUR_PROBE,
-            self.barrier_distance, KAPPA_FORCE_CAP_N, *sheath, *mesh, *capsule)
+            MAX_STEP_MOTION_M, *self._detect_mesh_args(sk))
         if code != FK.DONE:
             return False
         self.stats.fused = True
@@ -816,8 +811,7 @@ class Simulation:
         self._cset = _NO_CONSTRAINTS
         if self.vessel is None:
             return
-        if (self._mesh_rows is not None and self._capsule_starts and self._introducer is not None
-                and self.detection_skin and self._pinned is None):
+        if self._mesh_detection():
             self._detect_mesh()
             return
         elems = (np.arange(self.model.n - 1, dtype=np.int64) if self._introducer is not None
@@ -876,13 +870,24 @@ class Simulation:
     def _detect_mesh(self) -> None:
         """`_detect` for a mesh vessel behind the introducer with the skin and no pinned planes, as
         one compiled call (`DK.detect_mesh`: the same rows, queries and constraints)."""
-        sk, p = self._skin_for(2 * (self.model.n - 1) * self.subdivisions + 1), self.state.p
+        self._take_detection(DK.detect_mesh(self.state.p, *self._detect_mesh_args(self._skin_for(self._row_count()))))
+
+    def _mesh_detection(self) -> bool:
+        """`_detect` takes `_detect_mesh`: a mesh vessel behind the introducer, the skin on, no pinned planes."""
+        return (self._mesh_rows is not None and self._capsule_starts and self._introducer is not None
+                and self.detection_skin and self._pinned is None)
+
+    def _row_count(self) -> int:
+        """Detection rows (and contact slots): the sub-capsules, their start points, the tip."""
+        return 2 * (self.model.n - 1) * self.subdivisions + 1
+
+    def _detect_mesh_args(self, sk: dict[str, np.ndarray]) -> tuple[Any, ...]:
+        """`DK.detect_mesh`'s arguments after the positions, with the skin ``sk``."""
         sheath, mesh, capsule = self._mesh_rows
-        self._take_detection(DK.detect_mesh(
-            p, self.subdivisions, self._inlet_p, self._inlet_d, self.model.radius, self._constraint_distance(),
-            SKIN_MARGIN_M, self._lag_normal, sk["clear"], sk["t"], sk["point"], sk["normal"], sk["acc"], sk["p"],
-            sk["behind"], sk["need"], NEIGHBOUR_GAP, NEIGHBOUR_PROBE, NEIGHBOUR_COS,
-            NEIGHBOUR_GAP + NEIGHBOUR_PROBE, self.barrier_distance, KAPPA_FORCE_CAP_N, *sheath, *mesh, *capsule))
+        return (self.subdivisions, self._inlet_p, self._inlet_d, self.model.radius, self._constraint_distance(),
+                SKIN_MARGIN_M, self._lag_normal, sk["clear"], sk["t"], sk["point"], sk["normal"], sk["acc"],
+                sk["p"], sk["behind"], sk["need"], NEIGHBOUR_GAP, NEIGHBOUR_PROBE, NEIGHBOUR_COS,
+                NEIGHBOUR_GAP + NEIGHBOUR_PROBE, self.barrier_distance, KAPPA_FORCE_CAP_N, *sheath, *mesh, *capsule)
 
     def _take_detection(self, detected: tuple[Any, ...]) -> None:
         """The constraint set (and smallest clearance, rows queried) from `DK.detect_mesh`'s outputs."""
