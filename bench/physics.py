@@ -2,13 +2,17 @@
 
 Scenario (issue 4): the default scene's catheter inserted 150 mm into `curved` at 50 mm/s, dt = 1 ms;
 plus the 400- vs 100-node cost ratio and the ~200- vs ~20-contact cost ratio. Run:
-    .venv/bin/python bench/physics.py [--quick]
+    .venv/bin/python bench/physics.py [--quick] [--cpu N]
 Numbers are noisy on a shared machine: CPU-time figures (time.process_time) are given beside wall times.
+``--cpu N`` pins the run to CPU N. On this 2-vCPU machine one vCPU ran the same code ~1.3x slower
+than the other for hours (2026-12-20, docs/physics.md "Measuring"): the JSON's ``cpus`` says where
+the run was allowed and where it ended.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 
@@ -111,10 +115,27 @@ def contact_ratio(steps: int) -> dict:
             "ratio_cpu": res["many"]["median_cpu_s"] / res["few"]["median_cpu_s"]}
 
 
+def _current_cpu() -> int | None:
+    """The CPU this process last ran on (field 39 of /proc/self/stat), None where unreadable."""
+    try:
+        with open("/proc/self/stat") as f:
+            return int(f.read().rsplit(")", 1)[1].split()[36])
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="shorter runs (smoke test of the bench)")
+    ap.add_argument("--cpu", type=int, default=None, metavar="N",
+                    help="pin the run to CPU N (default: wherever the OS schedules it)")
     args = ap.parse_args(argv)
+    if args.cpu is not None:
+        try:
+            os.sched_setaffinity(0, {args.cpu})
+        except (OSError, ValueError) as exc:
+            ap.error(f"--cpu {args.cpu}: cannot pin to it ({exc}); this machine has CPUs "
+                     f"{sorted(os.sched_getaffinity(0))}")
     # every kernel numba has cached, loaded before any timing: a step that first meets a contact
     # or a sub-step would otherwise also time the ~10 ms load of its kernels
     load_kernels()
@@ -127,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
         "nodes_400_vs_100": node_ratio(steps),
         "contacts_many_vs_few": contact_ratio(steps),
         "study_reference": {"fps_at_230_contacts": 5.5, "step_s": 1.0 / 5.5},
+        "cpus": {"allowed": sorted(os.sched_getaffinity(0)), "last_ran_on": _current_cpu()},
     }
     json.dump(result, sys.stdout, indent=1)
     print()
