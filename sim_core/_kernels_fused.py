@@ -46,7 +46,7 @@ def mesh_step(s_p, s_R, s_v, s_w, st_p, st_R, st_v, st_w, sv_p, sv_R, sv_v, sv_w
               f_ext, f_user, gravity, mass, inertia, l0, Cg, Ck, gam0, kap0, alpha, beta,
               c_elem, c_sub, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, c_force, radius,
               mu, kappa_factor, ghat, eps, max_iter, tol_x, tol_r, max_rot_step, max_dx_step, max_backtracks,
-              freeze_distance, chord_below, chord_reuse, grad, band, kn, chol, dq, tmp, nm, mm, dxw, dthb, dthw, resid, info,
+              freeze_distance, chord_below, grad, band, kn, chol, dq, tmp, nm, mm, dxw, dthb, dthw, resid, info,
               max_speed, wrench_resid, wrench_R, max_motion, *detect_args):
     """The step (see the module docstring). Arrays ``s_*`` are the state, ``st_*`` the step's start,
     ``sv_*`` the solve's saved state, ``g_*`` the guess; ``lag0``, ``vp0``, ``wp0`` receive the
@@ -68,7 +68,7 @@ def mesh_step(s_p, s_R, s_v, s_w, st_p, st_R, st_v, st_w, sv_p, sv_R, sv_v, sv_w
     ok = solve_newton(g_p, g_R, s_p, s_R, s_v, s_w, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0, dt, alpha, beta,
                       False, 1, c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, c_force, radius,
                       mu, kappa_factor, ghat, eps, max_iter, tol_x, tol_r, max_rot_step, max_dx_step,
-                      max_backtracks, freeze_distance, chord_below, chord_reuse,
+                      max_backtracks, freeze_distance, chord_below,
                       grad, band, kn, chol, dq, tmp, nm, mm, dxw, dthb, dthw, resid, info)
     if not ok:
         return _handed_back(FAILED)

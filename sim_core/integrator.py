@@ -33,13 +33,6 @@ Two economies of the dynamic step, which change where it ends by far less than i
   the last factor underestimated the remaining correction and steps ended 0.55 um from where full
   Newton ends them, against <= 0.006 um with the tenth. Chord steps in the hard steps of a snap
   also made sub-stepped steps more frequent, 30 instead of 24 in seven perturbed insertions.)
-  With ``chord_reuse`` the chord step takes the contact terms the line search evaluated at its
-  accepted trial, which is the iterate it is solved at (their residual kept aside: one contact
-  evaluation less), and a solve it ends keeps that iterate: the chord increment, below a tenth of
-  the tolerance (<= 50 nm), is not applied, so the residual, the contact forces and the
-  increments of that check are those of the result, and the solve skips their evaluation at a
-  moved point (the final contact terms, gripper rows and rotation increments). Without it the
-  arithmetic is that of the solve before the option, bit for bit.
 """
 from __future__ import annotations
 
@@ -264,7 +257,7 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
                  dt, alpha, beta, static, hmode,
                  c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, c_force, radius, mu, kappa_factor, ghat, eps,
                  max_iter, tol_x, tol_r, max_rot_step, max_dx_step, max_backtracks, freeze_distance, chord_below,
-                 chord_reuse, grad, band, kn, chol, dq, tmp, nm, mm, dxw, dthb, dthw, resid, info):
+                 grad, band, kn, chol, dq, tmp, nm, mm, dxw, dthb, dthw, resid, info):
     """Minimise the step's incremental potential by Newton + feasible backtracking line search.
 
     p, R hold the initial guess (node 0 at the prescribed pose, every gap positive) and the result.
@@ -272,9 +265,8 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
     Static solves drop inertia and damping. On return resid[0:6] holds the gripper wrench (body
     moment) at the result, c_force the contact forces there, info = (iterations, converged, max
     free residual, kappa). A converged dynamic step skips the final beam assembly: the free rows of
-    resid (and info[2]) are then those of the iterate before the last, sub-tolerance increment (one
-    a chord step ends keeps that iterate: all of resid is the result's), and nm/mm are not updated
-    (`Simulation.internal_forces` computes them at the committed state).
+    resid (and info[2]) are then those of the iterate before the last, sub-tolerance increment, and
+    nm/mm are not updated (`Simulation.internal_forces` computes them at the committed state).
     Returns False if the system is singular, the iterate not finite or not feasible.
     """
     n = p.shape[0]
@@ -286,7 +278,6 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
     R_try = np.empty_like(R)
     w1 = np.empty(N)
     w2 = np.empty(N)
-    cres = np.empty(N)  # the contact residual of the line search's last trial
     fresh = False
     e_fresh = 0.0
     accepted = False  # the last line search accepted its trial: phi_acc, kdq and the increments are at (p, R)
@@ -295,7 +286,6 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
     moved = 0.0  # bound on how far the iterate is from the first one (where K_n was assembled), m
     use_kn = False  # this iteration takes the beam tangent K_n
     chord = False  # this iteration first tries the last iteration's factor
-    at_iterate = False  # a chord step ended the solve at (p, R), whose terms resid and c_force hold
     for it in range(max_iter):
         first = it == 0
         reuse = fresh and not first
@@ -308,25 +298,15 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
             # factor of the last iteration's matrix is enough to tell. Its (chord) increment
             # below a tenth of the tolerance ends the solve without this iteration's contact
             # tangent and factorisation (see the module docstring)
-            if chord_reuse:
-                # the accepted trial's contact residual, at (p, R); its forces are in c_force
-                # already, and its (finite) energy is in the merit phi_acc the iteration goes on with
-                for r in range(N):
-                    resid[r] += cres[r]
-            else:
-                phi_c = contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, radius, mu,
-                                      kappa, ghat, eps, R, dxw, dthw, resid, band, False, c_force)
-                if not phi_c < math.inf:
-                    return _failed(info, it)
+            phi_c = contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, radius, mu, kappa,
+                                  ghat, eps, R, dxw, dthw, resid, band, False, c_force)
+            if not phi_c < math.inf:
+                return _failed(info, it)
             xmax, rmax, scale = _increment(resid, chol, dq, n, max_rot_step, max_dx_step)
             if scale == 1.0 and xmax < 0.1 * tol_x and rmax < 0.1 * tol_r and max_feasible_step(
                     c_elem, c_s, c_n, c_gap, c_off, radius, dxw, dthw, dq) == 1.0:
-                # converged at (p, R): resid (gripper rows too), the contact forces and the
-                # increments dxw/dthb/dthw are this iterate's (see the module docstring)
-                if not chord_reuse:
-                    K.update_configuration(p, R, dq, 1)
+                K.update_configuration(p, R, dq, 1)
                 converged = True
-                at_iterate = chord_reuse
                 break
         if not static:
             _add_inertia_damping(band, kn, mass, inertia, dt, alpha, beta, use_kn)
@@ -376,17 +356,13 @@ def solve_newton(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
             p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam0, kap0,
             dt, alpha, beta, static, c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, c_force,
             radius, mu, kappa, ghat, eps, phi0, dq, resid, max_backtracks,
-            grad, band, kn, nm, mm, dxw, dthb, dthw, tmp, p_try, R_try, w1, w2, ls_mode, kdq, freeze, cres)
+            grad, band, kn, nm, mm, dxw, dthb, dthw, tmp, p_try, R_try, w1, w2, ls_mode, kdq, freeze)
         use_kn = freeze and fresh
         scale *= step
         moved += scale * xmax
         chord = (not static and accepted and scale == 1.0 and xmax < chord_below * tol_x
                  and rmax < chord_below * tol_r and moved < freeze_distance)
-    if at_iterate:
-        fres = 0.0
-        for r in range(6, N):
-            fres = max(fres, abs(resid[r]))
-    elif converged and not static:
+    if converged and not static:
         # the last increment was below tolerance: the free rows keep the residual of the iterate
         # before it; the gripper rows, the increments and the contact forces are evaluated at the
         # result (the element stresses are left to the caller: Simulation computes them on demand)
@@ -426,7 +402,7 @@ def _line_search(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
                  dt, alpha, beta, static, c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, c_force,
                  radius, mu, kappa, ghat, eps, phi0, dq, resid, max_backtracks,
                  grad, band, kn, nm, mm, dxw, dthb, dthw, tmp, p_try, R_try, w1, w2, tangent_mode, kdq,
-                 gradient_only, cres):
+                 gradient_only):
     """Backtracking (Armijo) on the incremental potential along dq; applies the accepted step.
 
     The full step is evaluated with the beam tangent (``tangent_mode`` > 0) so that, when it is
@@ -435,9 +411,8 @@ def _line_search(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
     Returns (accepted step fraction, beam energy there, whether grad (and, without gradient_only,
     band)/nm/mm hold the beam terms at the accepted point, whether a trial was accepted, the merit
     there). On acceptance
-    dxw/dthb/dthw hold the increments, kdq = K_n dq, cres the contact terms' residual and c_force
-    their forces at the accepted point. Work arrays grad, band, nm, mm, dxw, dthb, dthw, tmp, kdq,
-    cres are overwritten.
+    dxw/dthb/dthw hold the increments and kdq = K_n dq at the accepted point. Work arrays grad,
+    band, nm, mm, dxw, dthb, dthw, tmp, kdq are overwritten.
     """
     n = p.shape[0]
     N = 6 * n
@@ -458,9 +433,8 @@ def _line_search(p, R, p_n, R_n, v_n, w_n, mass, inertia, f_ext, l0, Cg, Ck, gam
             for a in range(3):
                 dxw[i, a] = p_try[i, a] - p_n[i, a]
         m_try = _merit_rest(dxw, dthb, v_n, w_n, mass, inertia, f_ext, dt, alpha, beta, static, kn, w2, kdq)
-        cres[:] = 0.0
         c_try = contact_terms(c_elem, c_s, c_n, c_t1, c_t2, c_gap, c_off, c_lag, c_kap, c_twin, radius, mu, kappa, ghat, eps,
-                              R_try, dxw, dthw, cres, band, False, c_force)
+                              R_try, dxw, dthw, tmp, band, False, c_force)
         phi = e_try + m_try + c_try
         if phi <= phi0 + 1e-4 * step * slope or abs(phi - phi0) <= 1e-13 * abs(phi0) + 1e-18:
             p[:, :] = p_try

@@ -150,12 +150,6 @@ class _SolverSettings:
     # the next increment is first tried with the last iteration's factor (a chord step), which ends
     # the solve if below a tenth of the tolerance; 0: never
     chord_below: float = 10.0
-    # the chord step takes the contact terms of the line search's accepted trial (the iterate it is
-    # solved at), and a solve it ends keeps that iterate and its forces (its increment, below a
-    # tenth of the tolerance, is not applied) instead of evaluating them again after the
-    # increment: two contact evaluations less in a calm step (sim_core/integrator.py); False: the
-    # arithmetic of the solve before this option, bit for bit
-    chord_reuse: bool = True
 
 
 def _as_vec(x: Any, n: int, what: str) -> np.ndarray:
@@ -485,7 +479,7 @@ class Simulation:
             c.elem, c.sub, c.s, c.normal, c.t1, c.t2, c.gap0, c.off, c.lag, c.kappa, c.twin, c.force, m.radius,
             self.friction, st.kappa_factor, self.barrier_distance, self.stick_velocity * self.dt,
             st.max_iter, st.tol_x, st.tol_r, st.max_rot_step, st.max_dx_step, st.max_backtracks,
-            st.freeze_distance, st.chord_below, st.chord_reuse, ws.grad, ws.band, ws.kn, ws.chol, ws.dq, ws.tmp,
+            st.freeze_distance, st.chord_below, ws.grad, ws.band, ws.kn, ws.chol, ws.dq, ws.tmp,
             ws.nm, ws.mm, ws.dxw, ws.dthb, ws.dthw, ws.resid, ws.info, st.max_speed, *self._wrench_src,
             MAX_STEP_MOTION_M, *self._detect_mesh_args(sk))
         if code != FK.DONE:
@@ -607,7 +601,7 @@ class Simulation:
                           self.friction, st.kappa_factor, self.barrier_distance, eps,
                           st.max_iter, st.tol_x, st.tol_r, st.max_rot_step,
                           st.max_dx_step if (self.vessel is not None and not static) else math.inf,
-                          st.max_backtracks, st.freeze_distance, st.chord_below, st.chord_reuse,
+                          st.max_backtracks, st.freeze_distance, st.chord_below,
                           ws.grad, ws.band, ws.kn, ws.chol, ws.dq, ws.tmp,
                           ws.nm, ws.mm, ws.dxw, ws.dthb, ws.dthw, ws.resid, ws.info)
         status, vmax = (SK.finish_solve(g.p, g.R, g.v, g.w, s.p, s.R, s.v, s.w, self._v_prev, self._w_prev, ws.dxw,
