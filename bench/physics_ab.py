@@ -11,6 +11,12 @@ Newton iterations, sub-stepped steps and max penetration. Run:
 An override is ``attribute=value`` on `Simulation` or ``settings.field=value`` on its solver
 settings (numbers only). With none, B = A: the ratio of an A/A run (~1) is the noise of the pairing
 (``cathlab bench`` runs it that way).
+
+``--base REV`` makes A the ``sim_core`` of git revision REV (exported and renamed by
+``_revision.py``, its kernels compiled on first use) and B the working tree's, so that two
+versions of the compiled kernels are paired in one process too:
+
+    .venv/bin/python bench/physics_ab.py --base HEAD~1
 """
 from __future__ import annotations
 
@@ -30,9 +36,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("overrides", nargs="*", help="name=value for B (see the module docstring); none: an A/A run, "
                     "whose ratio (~1) is the pairing's own noise")
     ap.add_argument("--steps", type=int, default=3000, help="steps of each insertion (default 3000 = 150 mm)")
+    ap.add_argument("--base", metavar="REV", help="A: sim_core as of this git revision (default: the working tree's)")
     args = ap.parse_args(argv)
     load_kernels()  # every cached kernel loaded before any timing
-    a, b = Simulation.from_scene(None), Simulation.from_scene(None)
+    base = Simulation
+    if args.base:
+        from _revision import package_at  # noqa: PLC0415
+
+        base = package_at(args.base).Simulation
+    a, b = base.from_scene(None), Simulation.from_scene(None)
     for spec in args.overrides:
         apply_override(b, spec, "physics_ab")
     for sim in (a, b):
@@ -54,7 +66,8 @@ def main(argv: list[str] | None = None) -> int:
         if (k + 1) % 500 == 0:
             print(f"physics_ab: {k + 1}/{args.steps} steps", file=sys.stderr)
     mask = np.array(runs[id(a)]["contacts"]) >= 50
-    out = {"benchmark": "physics_ab", "steps": args.steps, "overrides_b": args.overrides}
+    out = {"benchmark": "physics_ab", "steps": args.steps, "overrides_b": args.overrides, "base_a": args.base,
+           "same_final_positions": bool(np.array_equal(a.node_positions(), b.node_positions()))}
     for label, sim in (("a", a), ("b", b)):
         r = runs[id(sim)]
         cpu = np.array(r["cpu"])

@@ -19,6 +19,9 @@ from numba import njit
 
 BW = 11  # half bandwidth of the block-tridiagonal 6-DOF system
 
+# the Newton loop's factor and solve, unrolled over 6x6 node blocks (generated: tools/gen_node_kernels.py)
+from sim_core._kernels_node import node_cholesky, node_solve  # noqa: E402, F401
+
 # ---------------------------------------------------------------------------------- SO(3)
 
 
@@ -727,118 +730,6 @@ def band_solve(L, start, b, block=0):
             m = min(m, block + i % block)
         for t in range(1, m + 1):
             b[i - t] -= L[i, t] * x
-
-
-@njit(cache=True, error_model="numpy")
-def node_cholesky(band, start_node, out):
-    """`band_cholesky(band, 6 * start_node, 6)` node by node: the same factor, bit for bit, written
-    to ``out`` (which may be ``band`` itself; the rows of nodes before start_node and the start
-    node's coupling to them, which the factor does not use, are not written; ``band`` is only
-    read when it is not ``out``).
-
-    The beam's matrix is block tridiagonal in 6x6 node blocks; in band storage (band[r, t] =
-    A[r, r - t]) node i's rows hold its diagonal block D_i and the coupling B_i to node i-1.
-    Per node: C = B_i L_{i-1}^-T (the factor's coupling block), D_i - C C^T, then the Cholesky of
-    that 6x6 block. Every entry receives the same subtractions in the same order as in the
-    column-by-column band factorisation; fixed 6-wide loops on local copies compile to
-    independent multiply-adds (no strided band indexing in the inner loops).
-    Returns False if a pivot is not positive.
-    """
-    n = band.shape[0] // 6
-    Lp = np.zeros((6, 6))  # the previous node's diagonal factor block
-    Ct = np.zeros((6, 6))  # the coupling block C of the factor, transposed
-    D = np.zeros((6, 6))
-    for i in range(start_node, n):
-        r0 = 6 * i
-        for a in range(6):
-            for c in range(a + 1):
-                D[a, c] = band[r0 + a, a - c]
-        if i > start_node:
-            for a in range(6):
-                for b in range(6):
-                    Ct[b, a] = band[r0 + a, 6 + a - b]  # C transposed: the inner loops run along rows
-            for b in range(6):  # C = B L_{i-1}^-T, column by column (right-looking)
-                inv = 1.0 / Lp[b, b]
-                for a in range(6):
-                    Ct[b, a] *= inv
-                for u in range(b + 1, 6):
-                    lu = Lp[u, b]
-                    for a in range(6):
-                        Ct[u, a] -= Ct[b, a] * lu
-            for b in range(6):  # D -= C C^T, column b of C at a time (the band order)
-                for a in range(6):
-                    cab = Ct[b, a]
-                    for c in range(a + 1):
-                        D[a, c] -= cab * Ct[b, c]
-            for a in range(6):
-                for b in range(6):
-                    out[r0 + a, 6 + a - b] = Ct[b, a]
-        for b in range(6):  # the diagonal block's own Cholesky
-            d = D[b, b]
-            if not d > 0.0:
-                return False
-            d = math.sqrt(d)
-            D[b, b] = d
-            inv = 1.0 / d
-            for t in range(b + 1, 6):
-                D[t, b] *= inv
-            for t in range(b + 1, 6):
-                ltb = D[t, b]
-                for u in range(b + 1, t + 1):
-                    D[t, u] -= ltb * D[u, b]
-        for a in range(6):
-            for c in range(a + 1):
-                out[r0 + a, a - c] = D[a, c]
-                Lp[a, c] = D[a, c]
-    return True
-
-
-@njit(cache=True, error_model="numpy")
-def node_solve(L, start_node, b):
-    """`band_solve(L, 6 * start_node, b, 6)` node by node (L from `node_cholesky`): the same
-    numbers, bit for bit; b[:6 * start_node] untouched. Each node's six reciprocal pivots are
-    taken before its sweep, whose dependent chain then multiplies instead of dividing
-    (10 -> ~6 us for 100 nodes)."""
-    n = L.shape[0] // 6
-    x = np.zeros(6)
-    d = np.zeros(6)  # the node's reciprocal pivots
-    xp = np.zeros(6)  # the previous node's solved values
-    for i in range(start_node, n):  # forward: L y = b
-        r0 = 6 * i
-        for a in range(6):
-            x[a] = b[r0 + a]
-        if i > start_node:
-            for c in range(6):
-                for a in range(6):
-                    x[a] -= L[r0 + a, 6 + a - c] * xp[c]
-        for c in range(6):
-            d[c] = 1.0 / L[r0 + c, 0]  # off the sweep's dependent chain: it multiplies
-        for c in range(6):
-            v = x[c] * d[c]
-            x[c] = v
-            for a in range(c + 1, 6):
-                x[a] -= L[r0 + a, a - c] * v
-        for a in range(6):
-            b[r0 + a] = x[a]
-            xp[a] = x[a]
-    for i in range(n - 1, start_node - 1, -1):  # backward: L^T x = y
-        r0 = 6 * i
-        for a in range(6):
-            x[a] = b[r0 + a]
-        if i < n - 1:
-            for c in range(5, -1, -1):
-                for a in range(6):
-                    x[a] -= L[r0 + 6 + c, 6 + c - a] * xp[c]
-        for c in range(6):
-            d[c] = 1.0 / L[r0 + c, 0]
-        for c in range(5, -1, -1):
-            v = x[c] * d[c]
-            x[c] = v
-            for a in range(c):
-                x[a] -= L[r0 + c, c - a] * v
-        for a in range(6):
-            b[r0 + a] = x[a]
-            xp[a] = x[a]
 
 
 @njit(cache=True, error_model="numpy")

@@ -1,6 +1,9 @@
 """The banded kernels of the Newton loop against dense numpy linear algebra."""
 from __future__ import annotations
 
+import importlib.util
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -27,7 +30,7 @@ def random_block_tridiagonal(n_rows: int, seed: int) -> tuple[np.ndarray, np.nda
     (the entries beyond the neighbouring node's block are zero, in band and dense form)."""
     band, dense = random_spd_band(n_rows, K.BW, seed)
     for i in range(n_rows):
-        for k in range(K.BW + 1):
+        for k in range(min(K.BW, i) + 1):  # k <= i: a negative column would wrap around
             if (i - k) // 6 < i // 6 - 1:
                 band[i, k] = 0.0
                 dense[i, i - k] = dense[i - k, i] = 0.0
@@ -99,6 +102,27 @@ def test_node_block_factor_and_solve_equal_the_band_ones_bit_for_bit() -> None:
     np.testing.assert_array_equal(x1, x2)
     np.testing.assert_array_equal(x2[:6], b[:6])
     np.testing.assert_allclose(x2[6:], np.linalg.solve(dense[6:, 6:], b[6:]), rtol=1e-12, atol=1e-14)
+
+
+def test_the_generated_node_kernels_are_current() -> None:
+    """sim_core/_kernels_node.py is exactly what tools/gen_node_kernels.py writes (edit the generator,
+    then run it: the file is not edited by hand)."""
+    root = Path(__file__).resolve().parents[2]
+    spec = importlib.util.spec_from_file_location("gen_node_kernels", root / "tools" / "gen_node_kernels.py")
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    assert (root / "sim_core" / "_kernels_node.py").read_text(encoding="utf-8") == gen.source()
+
+
+def test_node_cholesky_and_solve_on_the_start_node_alone() -> None:
+    """One node past start_node (no coupling block read): the factor and solve of its 6x6 block."""
+    band, dense = random_block_tridiagonal(12, seed=13)
+    L = band.copy()
+    assert K.node_cholesky(L, 1, L)
+    x = np.arange(12.0)
+    K.node_solve(L, 1, x)
+    np.testing.assert_array_equal(x[:6], np.arange(6.0))
+    np.testing.assert_allclose(x[6:], np.linalg.solve(dense[6:, 6:], np.arange(6.0, 12.0)), rtol=1e-12)
 
 
 def test_node_cholesky_rejects_an_indefinite_matrix() -> None:
