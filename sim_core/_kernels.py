@@ -862,16 +862,55 @@ def update_configuration(p, R, dx, start_node):
             R[i, r, 2] = r0 * e02 + r1 * e12 + r2 * e22
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _log9(r00, r01, r02, r10, r11, r12, r20, r21, r22):
+    """log of the rotation matrix given by its nine entries (row-major), as a rotation vector.
+
+    Through Shepperd's quaternion q = (v, w), w >= 0, left unnormalised: log = 2 atan2(|v|, w) v / |v|
+    does not change when q is scaled, so the normalisation of `_quat_of9` (a square root and four
+    divisions) is not needed, and each component takes a multiplication by 1 / s instead of a
+    division. For the small rotations of a step's increments (|v| / w = t < 0.01) the factor
+    2 atan(t) / (t w) is its series, 1 - t^2/3 + t^4/5 - t^6/7 (the next term is below 1.2e-17
+    relative), instead of atan2: against `so3_log` within 4e-16 relative, from 1e-9 rad to pi
+    (tests/sim_core/test_beam_element.py)."""
+    tr = r00 + r11 + r22
+    if tr > 0.0:
+        s = math.sqrt(tr + 1.0) * 2.0
+        inv = 1.0 / s
+        w, x, y, z = 0.25 * s, (r21 - r12) * inv, (r02 - r20) * inv, (r10 - r01) * inv
+    elif r00 > r11 and r00 > r22:
+        s = math.sqrt(1.0 + r00 - r11 - r22) * 2.0
+        inv = 1.0 / s
+        w, x, y, z = (r21 - r12) * inv, 0.25 * s, (r01 + r10) * inv, (r02 + r20) * inv
+    elif r11 > r22:
+        s = math.sqrt(1.0 + r11 - r00 - r22) * 2.0
+        inv = 1.0 / s
+        w, x, y, z = (r02 - r20) * inv, (r01 + r10) * inv, 0.25 * s, (r12 + r21) * inv
+    else:
+        s = math.sqrt(1.0 + r22 - r00 - r11) * 2.0
+        inv = 1.0 / s
+        w, x, y, z = (r10 - r01) * inv, (r02 + r20) * inv, (r12 + r21) * inv, 0.25 * s
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    s2 = x * x + y * y + z * z
+    w2 = w * w
+    if s2 < 1e-4 * w2:
+        t2 = s2 / w2
+        f = (2.0 / w) * (1.0 - t2 * (1.0 / 3.0 - t2 * (0.2 - t2 * (1.0 / 7.0))))
+    else:
+        sn = math.sqrt(s2)
+        f = 2.0 * math.atan2(sn, w) / sn
+    return f * x, f * y, f * z
+
+
 @njit(cache=True, error_model="numpy")
 def rotation_increments(R0, R, out_body, out_world):
     """Per node: body increment log(R0^T R) (rad) and world increment log(R R0^T) (rad).
 
-    The arithmetic of `mtm3` and `so3_log`, on scalars (the same bits, no scratch arrays)."""
+    The product of `mtm3` on scalars, then `_log9` (no scratch arrays)."""
     for i in range(R.shape[0]):
         q = _mtm_entries(R0[i], R[i])
-        x, y, z, w = _quat_of9(q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8])
-        f = _quat_log(x, y, z, w)[0]
-        v0, v1, v2 = f * x, f * y, f * z
+        v0, v1, v2 = _log9(q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8])
         out_body[i, 0], out_body[i, 1], out_body[i, 2] = v0, v1, v2
         for a in range(3):
             out_world[i, a] = R0[i, a, 0] * v0 + R0[i, a, 1] * v1 + R0[i, a, 2] * v2

@@ -90,3 +90,31 @@ def test_the_band_tangent_is_the_lower_triangle_of_the_element_tangents(kind: st
             for b in range(a + 1):
                 ref[6 * e + a, a - b] += He[a, b]
     np.testing.assert_array_equal(band, ref)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-5, 1e-3, 9.9e-3, 1.01e-2, 0.3, 2.0, 3.1])
+def test_rotation_increments_are_the_logs_of_the_relative_rotations(angle: float) -> None:
+    """`rotation_increments` (an unnormalised quaternion, the series of atan below t = 0.01)
+    equals `so3_log` of R0^T R to rounding, on both sides of the series' threshold and near pi;
+    the world increment is R0 times the body one."""
+    rng = np.random.default_rng(int(angle * 1e6) % 1000)
+    n = 40
+    R0 = np.empty((n, 3, 3))
+    R = np.empty((n, 3, 3))
+    E = np.empty((3, 3))
+    want = np.empty((n, 3))
+    for i in range(n):
+        K.so3_exp(rng.normal(size=3) * 2.0, R0[i])
+        axis = rng.normal(size=3)
+        want[i] = angle * axis / np.linalg.norm(axis)
+        K.so3_exp(want[i], E)
+        R[i] = R0[i] @ E
+    body, world = np.empty((n, 3)), np.empty((n, 3))
+    K.rotation_increments(R0, R, body, world)
+    ref = np.empty((n, 3))
+    for i in range(n):
+        K.so3_log(np.ascontiguousarray(R0[i].T @ R[i]), ref[i])
+    # R0^T R carries the frames' rounding (~1e-16 absolute), which both logs see differently
+    np.testing.assert_allclose(body, ref, rtol=4e-15, atol=5e-16)
+    np.testing.assert_allclose(body, want, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(world, np.einsum("nij,nj->ni", R0, body), rtol=1e-14, atol=1e-16)
