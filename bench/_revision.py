@@ -32,12 +32,13 @@ def _git(*args: str) -> bytes:
         raise SystemExit(f"git {' '.join(args)}: {e.stderr.decode(errors='replace').strip()}") from None
 
 
-def package_at(rev: str, say=lambda msg: print(msg, file=sys.stderr)) -> ModuleType:
-    """The ``sim_core`` package of revision ``rev`` (any name git resolves), imported under its
-    own name. SystemExit with git's message when ``rev`` is not a revision of this repository."""
+def export(rev: str, cache: Path = CACHE, say=lambda msg: print(msg, file=sys.stderr)) -> tuple[Path, str]:
+    """Export revision ``rev``'s ``sim_core`` (renamed) and ``meshes`` under ``cache``/<sha>; returns
+    (that directory, the package's name). SystemExit with git's message when ``rev`` is not a
+    revision of this repository."""
     sha = _git("rev-parse", "--verify", f"{rev}^{{commit}}").decode().strip()
     name = f"sim_core_{sha[:12]}"
-    home = CACHE / sha
+    home = cache / sha
     pkg = home / name
     if not (pkg / "__init__.py").exists():
         say(f"exporting sim_core at {sha[:12]} to {home}")
@@ -49,6 +50,13 @@ def package_at(rev: str, say=lambda msg: print(msg, file=sys.stderr)) -> ModuleT
         for path in (home / "sim_core").rglob("*.py"):
             path.write_text(word.sub(name, path.read_text(encoding="utf-8")), encoding="utf-8")
         (home / "sim_core").rename(pkg)
+    return home, name
+
+
+def package_at(rev: str, say=lambda msg: print(msg, file=sys.stderr)) -> ModuleType:
+    """The ``sim_core`` package of revision ``rev`` (any name git resolves), imported under its
+    own name, its kernels loaded (compiled on first use)."""
+    home, name = export(rev, say=say)
     if str(home) not in sys.path:
         sys.path.append(str(home))  # last: its `meshes` must not shadow the working tree's
     say(f"loading {name}'s kernels (compiled on first use: a few minutes)")

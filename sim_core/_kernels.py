@@ -636,6 +636,13 @@ def assemble_beam(p, R, l0, Cg, Ck, gam0, kap0, grad, band, nm_out, mm_out, mode
             energy += _element_gradient_into(p, R, e, l0, Cg, Ck, gam0, kap0, grad, nm_out, mm_out)
         return energy
     band[:, :] = 0.0
+    if mode == 1:
+        # element_terms + _band_element_tangent as generated straight-line code on scalars
+        # (sim_core/_kernels_tangent.py, tools/gen_beam_tangent.py): the same numbers, bit for bit
+        energy = 0.0
+        for e in range(n - 1):
+            energy += element_tangent_into(p, R, e, l0, Cg, Ck, gam0, kap0, grad, band, nm_out, mm_out)
+        return energy
     g = np.empty(12)
     He = np.empty((12, 12))
     nm = np.empty(3)
@@ -974,3 +981,7 @@ def band_lu_solve(gb, start, b):
         for k in range(i + 1, min(N, i + bw + 1)):
             s -= gb[i, bw + k - i] * b[k]
         b[i] = s / gb[i, bw]
+
+
+# one element's gradient and band tangent on scalars (generated; it imports helpers defined above)
+from sim_core._kernels_tangent import element_tangent_into  # noqa: E402

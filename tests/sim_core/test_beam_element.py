@@ -7,6 +7,9 @@ the lower triangle of `element_terms`' 12x12 tangent.
 """
 from __future__ import annotations
 
+import importlib.util
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -118,3 +121,13 @@ def test_rotation_increments_are_the_logs_of_the_relative_rotations(angle: float
     np.testing.assert_allclose(body, ref, rtol=4e-15, atol=5e-16)
     np.testing.assert_allclose(body, want, rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(world, np.einsum("nij,nj->ni", R0, body), rtol=1e-14, atol=1e-16)
+
+
+def test_the_generated_element_tangent_is_current() -> None:
+    """sim_core/_kernels_tangent.py is what tools/gen_beam_tangent.py writes from the kernels it
+    traces (edit those or the generator, then run it); the band test above checks its numbers."""
+    root = Path(__file__).resolve().parents[2]
+    spec = importlib.util.spec_from_file_location("gen_beam_tangent", root / "tools" / "gen_beam_tangent.py")
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    assert (root / "sim_core" / "_kernels_tangent.py").read_text(encoding="utf-8") == gen.source()
