@@ -68,6 +68,7 @@ def kernel_symbols() -> dict[int, tuple[str, int]]:
         try:
             listing = subprocess.run(["nm", "--defined-only", "-S", f.name], capture_output=True, text=True,
                                      check=True).stdout
+            end = _code_size(f.name)
         finally:
             os.unlink(f.name)
         funcs = []
@@ -89,7 +90,7 @@ def kernel_symbols() -> dict[int, tuple[str, int]]:
         for value, size, name in funcs:
             out[anchor + value] = (_demangle(name), size)
         # the callees linked into the library keep no symbol: name the rest of its code after it
-        end, covered = _code_size(obj), 0
+        covered = 0
         for value, size, _name in sorted(funcs):
             if value > covered + 64:
                 out[anchor + covered] = (f"sim_core callees linked into {lib.name}", value - covered)
@@ -99,14 +100,9 @@ def kernel_symbols() -> dict[int, tuple[str, int]]:
     return out
 
 
-def _code_size(obj: bytes) -> int:
-    """Size of the object's code section (``.text`` or the large model's ``.ltext``), by readelf."""
-    with tempfile.NamedTemporaryFile(suffix=".o", delete=False) as f:
-        f.write(obj)
-    try:
-        listing = subprocess.run(["readelf", "-S", "-W", f.name], capture_output=True, text=True).stdout
-    finally:
-        os.unlink(f.name)
+def _code_size(path: str) -> int:
+    """Size of an object file's code section (``.text`` or the large model's ``.ltext``), by readelf."""
+    listing = subprocess.run(["readelf", "-S", "-W", path], capture_output=True, text=True).stdout
     size = 0
     for line in listing.splitlines():
         m = re.search(r"\]\s+\.l?text\s+PROGBITS\s+[0-9a-f]+\s+[0-9a-f]+\s+([0-9a-f]+)", line)

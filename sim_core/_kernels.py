@@ -213,6 +213,42 @@ def mtm3(A, B, out):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _strain_angles(Ri, Rj):
+    """psi = log(Ri^T Rj) of an element and the coefficients that need a branch near zero angle:
+    (psi0..2, half0..2 = psi / 2, th2 = |psi / 2|^2, ea, eb of H = exp(psi / 2), t2 = |psi|^2, c of
+    Jr^-1(psi), ja, jb of Jr(psi / 2)). Through the unit quaternion (x, y, z, w), w >= 0, of Ri^T
+    Rj: with th = |psi| / 2, sin th = s = |(x, y, z)| and cos th = w, so those need no further
+    trigonometric call (the half-angle identities of so3_exp / so3_jr / so3_jr_inv)."""
+    q = _mtm_entries(Ri, Rj)  # summed as mtm3 sums them
+    x, y, z, w = _quat_of9(q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8])
+    f, s2, s, th = _quat_log(x, y, z, w)
+    psi0, psi1, psi2 = f * x, f * y, f * z
+    half0, half1, half2 = 0.5 * psi0, 0.5 * psi1, 0.5 * psi2
+    th2 = half0 * half0 + half1 * half1 + half2 * half2
+    # H = exp(psi / 2) = I + ea [h]x + eb [h]x^2: ea = sin th / th, eb = (1 - cos th) / th^2 = s^2 / ((1 + w) th^2)
+    if th2 < 1e-12:
+        ea = 1.0 - th2 / 6.0
+        eb = 0.5 - th2 / 24.0
+    else:
+        ea = s / th
+        eb = s2 / ((1.0 + w) * th2)
+    # Jr^-1(psi), angle t = 2 th: 1 + cos t = 2 w^2, sin t = 2 s w
+    t2 = 4.0 * th2
+    if t2 < 1e-6:
+        c = 1.0 / 12.0 + t2 / 720.0
+    else:
+        c = 1.0 / t2 - w / (4.0 * th * s)
+    # Jr(psi / 2): (1 - cos th) / th^2 = eb, (th - sin th) / th^3
+    if th2 < 1e-8:
+        ja = 0.5 - th2 / 24.0
+        jb = 1.0 / 6.0 - th2 / 120.0
+    else:
+        ja = eb
+        jb = (th - s) / (th2 * th)
+    return psi0, psi1, psi2, half0, half1, half2, th2, ea, eb, t2, c, ja, jb
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def element_strains(pi, Ri, pj, Rj, l0, gam, kap, Re, S, V):
     """Discrete Cosserat strains of one element and the pieces of their Jacobians w.r.t.
     (dx_i, dth_i, dx_j, dth_j) (Simo-Reissner rod, one-point quadrature):
@@ -223,30 +259,20 @@ def element_strains(pi, Ri, pj, Rj, l0, gam, kap, Re, S, V):
 
     So d gamma = [-Re^T, Bi, Re^T, Bj] / l0 and d kappa = [0, -Jri^T, 0, Jri] / l0 with
     Bi = [u]x Ji, Bj = [u]x Jj, Ji = d phi_e / d th_i = H^T - Jrh Jri^T / 2, Jj = Jrh Jri / 2.
-    Leaves in the scratch S (10,3,3): S[2] = Jri, S[5] = Ji, S[6] = Jj, S[8] = Bi, S[9] = Bj (S[0],
-    S[1], S[3], S[4], S[7] are work space); V (4,3): V[2] = u.
+    Leaves in the scratch S (10,3,3): S[2] = Jri, S[5] = Ji, S[6] = Jj, S[8] = Bi, S[9] = Bj (S[1],
+    S[3], S[4], S[7] are work space); V (4,3): V[0] = psi, V[2] = u.
     """
-    Q, H, Jri, Jrh, U, Ji, Jj = S[0], S[1], S[2], S[3], S[4], S[5], S[6]
-    psi, half, u = V[0], V[1], V[2]
-    mtm3(Ri, Rj, Q)
-    # psi = log(Q) through Q's unit quaternion (x, y, z, w), w >= 0: with th = |psi| / 2,
-    # sin th = s = |(x, y, z)| and cos th = w, so exp(psi / 2), Jr(psi / 2) and Jr^-1(psi) below
-    # need no further trigonometric call (the half-angle identities of so3_exp / so3_jr / so3_jr_inv)
-    x, y, z, w = _quat_of(Q)
-    f, s2, s, th = _quat_log(x, y, z, w)
-    psi[0] = f * x
-    psi[1] = f * y
-    psi[2] = f * z
-    for a in range(3):
-        half[a] = 0.5 * psi[a]
-    th2 = half[0] * half[0] + half[1] * half[1] + half[2] * half[2]
-    # H = exp(psi / 2) = I + ea [h]x + eb [h]x^2: ea = sin th / th, eb = (1 - cos th) / th^2 = s^2 / ((1 + w) th^2)
-    if th2 < 1e-12:
-        ea = 1.0 - th2 / 6.0
-        eb = 0.5 - th2 / 24.0
-    else:
-        ea = s / th
-        eb = s2 / ((1.0 + w) * th2)
+    psi, half = V[0], V[1]
+    (psi[0], psi[1], psi[2], half[0], half[1], half[2], th2, ea, eb, t2, c, ja,
+     jb) = _strain_angles(Ri, Rj)
+    _strains_from_angles(pi, Ri, pj, l0, psi, half, th2, ea, eb, t2, c, ja, jb, gam, kap, Re, S, V[2])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _strains_from_angles(pi, Ri, pj, l0, psi, half, th2, ea, eb, t2, c, ja, jb, gam, kap, Re, S, u):
+    """`element_strains` after `_strain_angles`: the branch-free rest (which
+    tools/gen_beam_tangent.py also runs on symbolic arrays)."""
+    H, Jri, Jrh, U, Ji, Jj = S[1], S[2], S[3], S[4], S[5], S[6]
     _i_hat_hat2(half, th2, ea, eb, H)
     mm3(Ri, H, Re)
     d0, d1, d2 = pj[0] - pi[0], pj[1] - pi[1], pj[2] - pi[2]
@@ -257,33 +283,44 @@ def element_strains(pi, Ri, pj, Rj, l0, gam, kap, Re, S, V):
     gam[2] = u[2] / l0
     for a in range(3):
         kap[a] = psi[a] / l0
-    # Jr^-1(psi), angle t = 2 th: 1 + cos t = 2 w^2, sin t = 2 s w
-    t2 = 4.0 * th2
-    if t2 < 1e-6:
-        c = 1.0 / 12.0 + t2 / 720.0
-    else:
-        c = 1.0 / t2 - w / (4.0 * th * s)
     _i_hat_hat2(psi, t2, 0.5, c, Jri)
-    # Jr(psi / 2): (1 - cos th) / th^2 = eb, (th - sin th) / th^3
-    if th2 < 1e-8:
-        ja = 0.5 - th2 / 24.0
-        jb = 1.0 / 6.0 - th2 / 120.0
-    else:
-        ja = eb
-        jb = (th - s) / (th2 * th)
     _i_hat_hat2(half, th2, -ja, jb, Jrh)
     hat(u, U)
     for r in range(3):
-        for c in range(3):
+        for cc in range(3):
             sij = 0.0
             sjj = 0.0
             for k in range(3):
-                sij += Jrh[r, k] * Jri[c, k]
-                sjj += Jrh[r, k] * Jri[k, c]
-            Ji[r, c] = H[c, r] - 0.5 * sij
-            Jj[r, c] = 0.5 * sjj
+                sij += Jrh[r, k] * Jri[cc, k]
+                sjj += Jrh[r, k] * Jri[k, cc]
+            Ji[r, cc] = H[cc, r] - 0.5 * sij
+            Jj[r, cc] = 0.5 * sjj
     mm3(U, Ji, S[8])
     mm3(U, Jj, S[9])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _resultants_and_gradient(l0, Cg, Ck, gam0, kap0, gam, kap, Re, Jri, Ji, Jj, u, g, nm, mm):
+    """`element_terms` without the tangent, from the strains and Jacobian blocks: the stress
+    resultants nm, mm, the gradient g (12,) and the energy (returned). Branch-free
+    (tools/gen_beam_tangent.py also runs it on symbolic arrays)."""
+    energy = 0.0
+    for k in range(3):
+        nm[k] = Cg[k] * (gam[k] - gam0[k])
+        mm[k] = Ck[k] * (kap[k] - kap0[k])
+        energy += 0.5 * l0 * (nm[k] * (gam[k] - gam0[k]) + mm[k] * (kap[k] - kap0[k]))
+    w0 = nm[1] * u[2] - nm[2] * u[1]
+    w1 = nm[2] * u[0] - nm[0] * u[2]
+    w2 = nm[0] * u[1] - nm[1] * u[0]
+    for a in range(3):
+        f = Re[a, 0] * nm[0] + Re[a, 1] * nm[1] + Re[a, 2] * nm[2]
+        g[a] = -f
+        g[6 + a] = f
+        g[3 + a] = (Ji[0, a] * w0 + Ji[1, a] * w1 + Ji[2, a] * w2
+                    - (Jri[a, 0] * mm[0] + Jri[a, 1] * mm[1] + Jri[a, 2] * mm[2]))
+        g[9 + a] = (Jj[0, a] * w0 + Jj[1, a] * w1 + Jj[2, a] * w2
+                    + Jri[0, a] * mm[0] + Jri[1, a] * mm[1] + Jri[2, a] * mm[2])
+    return energy
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -304,22 +341,7 @@ def element_terms(pi, Ri, pj, Rj, l0, Cg, Ck, gam0, kap0, g, He, nm, mm, want_h,
     """
     element_strains(pi, Ri, pj, Rj, l0, gam, kap, Re, S, V)
     Jri, Ji, Jj, Bi, Bj, u = S[2], S[5], S[6], S[8], S[9], V[2]
-    energy = 0.0
-    for k in range(3):
-        nm[k] = Cg[k] * (gam[k] - gam0[k])
-        mm[k] = Ck[k] * (kap[k] - kap0[k])
-        energy += 0.5 * l0 * (nm[k] * (gam[k] - gam0[k]) + mm[k] * (kap[k] - kap0[k]))
-    w0 = nm[1] * u[2] - nm[2] * u[1]
-    w1 = nm[2] * u[0] - nm[0] * u[2]
-    w2 = nm[0] * u[1] - nm[1] * u[0]
-    for a in range(3):
-        f = Re[a, 0] * nm[0] + Re[a, 1] * nm[1] + Re[a, 2] * nm[2]
-        g[a] = -f
-        g[6 + a] = f
-        g[3 + a] = (Ji[0, a] * w0 + Ji[1, a] * w1 + Ji[2, a] * w2
-                    - (Jri[a, 0] * mm[0] + Jri[a, 1] * mm[1] + Jri[a, 2] * mm[2]))
-        g[9 + a] = (Jj[0, a] * w0 + Jj[1, a] * w1 + Jj[2, a] * w2
-                    + Jri[0, a] * mm[0] + Jri[1, a] * mm[1] + Jri[2, a] * mm[2])
+    energy = _resultants_and_gradient(l0, Cg, Ck, gam0, kap0, gam, kap, Re, Jri, Ji, Jj, u, g, nm, mm)
     if want_h:
         inv = 1.0 / l0
         for r in range(3):
@@ -371,18 +393,8 @@ def _element_gradient_into(p, R, e, l0, Cg, Ck, gam0, kap0, grad, nm_out, mm_out
     arrays, so the compiler keeps them in registers (the line search's assembly, 39 -> ~15 us).
     """
     j = e + 1
-    q = _mtm_entries(R[e], R[j])  # Q = Ri^T Rj
-    x, y, z, w = _quat_of9(q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8])
-    f, s2, s, th = _quat_log(x, y, z, w)
-    px, py, pz = f * x, f * y, f * z  # psi
-    hx, hy, hz = 0.5 * px, 0.5 * py, 0.5 * pz  # psi / 2
-    th2 = hx * hx + hy * hy + hz * hz
-    if th2 < 1e-12:
-        ea = 1.0 - th2 / 6.0
-        eb = 0.5 - th2 / 24.0
-    else:
-        ea = s / th
-        eb = s2 / ((1.0 + w) * th2)
+    # psi, psi / 2 and the branch coefficients of exp(psi / 2), Jr(psi / 2), Jr^-1(psi)
+    px, py, pz, hx, hy, hz, th2, ea, eb, t2, c, ja, jb = _strain_angles(R[e], R[j])
     # H = exp(psi / 2) = I + ea [h]x + eb (h h^T - th2 I)
     d = 1.0 - eb * th2
     h00, h11, h22 = d + eb * hx * hx, d + eb * hy * hy, d + eb * hz * hz
@@ -419,23 +431,12 @@ def _element_gradient_into(p, R, e, l0, Cg, Ck, gam0, kap0, grad, nm_out, mm_out
     w1 = n2 * u0 - n0 * u2
     w2 = n0 * u1 - n1 * u0
     # v = Jr(h)^T w = w + ja h x w + jb (h (h . w) - th2 w)
-    if th2 < 1e-8:
-        ja = 0.5 - th2 / 24.0
-        jb = 1.0 / 6.0 - th2 / 120.0
-    else:
-        ja = eb
-        jb = (th - s) / (th2 * th)
     hw = hx * w0 + hy * w1 + hz * w2
     v0 = w0 + ja * (hy * w2 - hz * w1) + jb * (hx * hw - th2 * w0)
     v1 = w1 + ja * (hz * w0 - hx * w2) + jb * (hy * hw - th2 * w1)
     v2 = w2 + ja * (hx * w1 - hy * w0) + jb * (hz * hw - th2 * w2)
     # z = v / 2 + mm; Jri z = z + psi x z / 2 + c (psi (psi . z) - t2 z), Jri^T z with - psi x z / 2
     z0, z1, z2 = 0.5 * v0 + m0, 0.5 * v1 + m1, 0.5 * v2 + m2
-    t2 = 4.0 * th2
-    if t2 < 1e-6:
-        c = 1.0 / 12.0 + t2 / 720.0
-    else:
-        c = 1.0 / t2 - w / (4.0 * th * s)
     pzd = px * z0 + py * z1 + pz * z2
     a0 = z0 + c * (px * pzd - t2 * z0)
     a1 = z1 + c * (py * pzd - t2 * z1)

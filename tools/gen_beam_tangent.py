@@ -18,6 +18,7 @@ checks the file is current):
 from __future__ import annotations
 
 import sys
+import types
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -142,85 +143,55 @@ class Band:
         TAPE.lines.append(f"band[o + {row.k}, {col}] = {_name(value)}")
 
 
-def _loaded(fmt: str, shape: tuple[int, ...]) -> Arr:
+class _Loaded(Arr):
     """An input array whose entries are loaded once, at first use, into temporaries."""
-    arr = Arr(shape)
-    orig = arr.__class__.__getitem__
 
-    class Lazy(Arr):
-        def __getitem__(self, idx):
-            key = self._key(idx)
-            if len(key) == len(self.shape) and key not in self.cells:
-                self.cells[key] = TAPE.temp(fmt.format(*key))
-            return orig(self, idx)
+    def __init__(self, fmt: str, shape: tuple[int, ...]) -> None:
+        super().__init__(shape)
+        self.fmt = fmt
 
-    lazy = Lazy(shape)
-    return lazy
+    def __getitem__(self, idx):
+        key = self._key(idx)
+        if len(key) == len(self.shape) and key not in self.cells:
+            self.cells[key] = TAPE.temp(self.fmt.format(*key))
+        return super().__getitem__(idx)
+
+
+def _pure_kernels() -> types.SimpleNamespace:
+    """sim_core._kernels' functions as plain Python: each kernel's own code, calling the others'
+    (a compiled kernel cannot take the symbolic arrays)."""
+    sys.path.insert(0, str(ROOT))
+    from numba.core.registry import CPUDispatcher  # noqa: PLC0415
+
+    from sim_core import _kernels as K  # noqa: PLC0415
+
+    env = dict(vars(K))
+    for name, obj in vars(K).items():
+        if isinstance(obj, CPUDispatcher):
+            env[name] = types.FunctionType(obj.py_func.__code__, env, name, obj.py_func.__defaults__)
+    return types.SimpleNamespace(**env)
 
 
 def trace() -> list[str]:
-    """Record the element's strains' array part, `element_terms`' gradient and
-    `_band_element_tangent`, from the kernels' own Python code where it has no branch."""
-    sys.path.insert(0, str(ROOT))
-    from sim_core import _kernels as K  # noqa: PLC0415
-
-    Ri = _loaded("R[e, {0}, {1}]", (3, 3))
-    Rj = _loaded("R[j, {0}, {1}]", (3, 3))
-    pi = _loaded("p[e, {0}]", (3,))
-    pj = _loaded("p[j, {0}]", (3,))
-    Cg = _loaded("Cg[{0}]", (3,))
-    Ck = _loaded("Ck[{0}]", (3,))
-    gam0 = _loaded("gam0[e, {0}]", (3,))
-    kap0 = _loaded("kap0[e, {0}]", (3,))
-    del Rj  # only the prologue's relative rotation reads Rj
+    """Record `_strains_from_angles`, `_resultants_and_gradient` and `_band_element_tangent` (the
+    kernels' own Python code: they have no branch) as `element_terms` and `assemble_beam` call them."""
+    K = _pure_kernels()
+    Ri = _Loaded("R[e, {0}, {1}]", (3, 3))
+    pi = _Loaded("p[e, {0}]", (3,))
+    pj = _Loaded("p[j, {0}]", (3,))
+    Cg = _Loaded("Cg[{0}]", (3,))
+    Ck = _Loaded("Ck[{0}]", (3,))
+    gam0 = _Loaded("gam0[e, {0}]", (3,))
+    kap0 = _Loaded("kap0[e, {0}]", (3,))
+    # the prologue's `_strain_angles` (its branches run at run time)
     psi = Arr((3,), lambda i: Sym(f"psi{i[0]}"))
     half = Arr((3,), lambda i: Sym(f"half{i[0]}"))
     th2, ea, eb, t2, c, ja, jb, l0 = (Sym(n) for n in ("th2", "ea", "eb", "t2", "cc", "ja", "jb", "l0"))
-    H, Re, Jri, Jrh, U, Ji, Jj, Bi, Bj = (Arr((3, 3)) for _ in range(9))
-    u, gam, kap = Arr((3,)), Arr((3,)), Arr((3,))
-    # element_strains, after its branches (the order of its statements)
-    K._i_hat_hat2.py_func(half, th2, ea, eb, H)
-    K.mm3.py_func(Ri, H, Re)
-    d0, d1, d2 = pj[0] - pi[0], pj[1] - pi[1], pj[2] - pi[2]
-    for a in range(3):
-        u[a] = Re[0, a] * d0 + Re[1, a] * d1 + Re[2, a] * d2
-    gam[0] = u[0] / l0 - 1.0
-    gam[1] = u[1] / l0
-    gam[2] = u[2] / l0
-    for a in range(3):
-        kap[a] = psi[a] / l0
-    K._i_hat_hat2.py_func(psi, t2, 0.5, c, Jri)
-    K._i_hat_hat2.py_func(half, th2, -ja, jb, Jrh)
-    K.hat.py_func(u, U)
-    for r in range(3):
-        for cc in range(3):
-            sij = 0.0
-            sjj = 0.0
-            for k in range(3):
-                sij += Jrh[r, k] * Jri[cc, k]
-                sjj += Jrh[r, k] * Jri[k, cc]
-            Ji[r, cc] = H[cc, r] - 0.5 * sij
-            Jj[r, cc] = 0.5 * sjj
-    K.mm3.py_func(U, Ji, Bi)
-    K.mm3.py_func(U, Jj, Bj)
-    # element_terms without the tangent (its order)
+    S = Arr((10, 3, 3))
+    Re, u, gam, kap = Arr((3, 3)), Arr((3,)), Arr((3,)), Arr((3,))
+    K._strains_from_angles(pi, Ri, pj, l0, psi, half, th2, ea, eb, t2, c, ja, jb, gam, kap, Re, S, u)
     nm, mm, g = Arr((3,)), Arr((3,)), Arr((12,))
-    energy = 0.0
-    for k in range(3):
-        nm[k] = Cg[k] * (gam[k] - gam0[k])
-        mm[k] = Ck[k] * (kap[k] - kap0[k])
-        energy += 0.5 * l0 * (nm[k] * (gam[k] - gam0[k]) + mm[k] * (kap[k] - kap0[k]))
-    w0 = nm[1] * u[2] - nm[2] * u[1]
-    w1 = nm[2] * u[0] - nm[0] * u[2]
-    w2 = nm[0] * u[1] - nm[1] * u[0]
-    for a in range(3):
-        f = Re[a, 0] * nm[0] + Re[a, 1] * nm[1] + Re[a, 2] * nm[2]
-        g[a] = -f
-        g[6 + a] = f
-        g[3 + a] = (Ji[0, a] * w0 + Ji[1, a] * w1 + Ji[2, a] * w2
-                    - (Jri[a, 0] * mm[0] + Jri[a, 1] * mm[1] + Jri[a, 2] * mm[2]))
-        g[9 + a] = (Jj[0, a] * w0 + Jj[1, a] * w1 + Jj[2, a] * w2
-                    + Jri[0, a] * mm[0] + Jri[1, a] * mm[1] + Jri[2, a] * mm[2])
+    energy = K._resultants_and_gradient(l0, Cg, Ck, gam0, kap0, gam, kap, Re, S[2], S[5], S[6], u, g, nm, mm)
     lines = TAPE.lines
     lines.append(f"energy = {_name(energy)}")
     for a in range(12):
@@ -230,46 +201,20 @@ def trace() -> list[str]:
         lines.append(f"mm_out[e, {k}] = {_name(mm[k])}")
     # the band tangent, as assemble_beam calls it
     G, Sm, Ti, Tj = (Arr((3, 3)) for _ in range(4))
-    K._band_element_tangent.py_func(Band(), Offset(), Cg, Ck, l0, nm, Re, Jri, Ji, Jj, Bi, Bj, u, G, Sm, Ti, Tj)
+    K._band_element_tangent(Band(), Offset(), Cg, Ck, l0, nm, Re, S[2], S[5], S[6], S[8], S[9], u, G, Sm, Ti, Tj)
     return lines
 
 
 PROLOGUE = '''    j = e + 1
     o = 6 * e
-    # element_strains' branches: psi = log(Ri^T Rj) through the unit quaternion of Ri^T Rj
-    q = _mtm_entries(R[e], R[j])
-    x, y, z, w = _quat_of9(q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8])
-    f, s2, s, th = _quat_log(x, y, z, w)
-    psi0 = f * x
-    psi1 = f * y
-    psi2 = f * z
-    half0 = 0.5 * psi0
-    half1 = 0.5 * psi1
-    half2 = 0.5 * psi2
-    th2 = half0 * half0 + half1 * half1 + half2 * half2
-    if th2 < 1e-12:
-        ea = 1.0 - th2 / 6.0
-        eb = 0.5 - th2 / 24.0
-    else:
-        ea = s / th
-        eb = s2 / ((1.0 + w) * th2)
-    t2 = 4.0 * th2
-    if t2 < 1e-6:
-        cc = 1.0 / 12.0 + t2 / 720.0
-    else:
-        cc = 1.0 / t2 - w / (4.0 * th * s)
-    if th2 < 1e-8:
-        ja = 0.5 - th2 / 24.0
-        jb = 1.0 / 6.0 - th2 / 120.0
-    else:
-        ja = eb
-        jb = (th - s) / (th2 * th)
+    # element_strains' branches: psi = log(Ri^T Rj) and its coefficients near zero angle
+    psi0, psi1, psi2, half0, half1, half2, th2, ea, eb, t2, cc, ja, jb = _strain_angles(R[e], R[j])
 '''
 
 HEADER = '''"""One beam element's energy, gradient and band tangent on scalars (`assemble_beam` mode 1).
 
-GENERATED by tools/gen_beam_tangent.py from `element_strains`, `element_terms` and
-`_band_element_tangent` (sim_core/_kernels.py): do not edit by hand (tests/sim_core/test_beam_element.py
+GENERATED by tools/gen_beam_tangent.py from `_strains_from_angles`, `_resultants_and_gradient`
+and `_band_element_tangent` (sim_core/_kernels.py): do not edit by hand (tests/sim_core/test_beam_element.py
 checks that this file is what the generator writes, and that its band and gradient equal those
 kernels' bit for bit).
 """
@@ -277,7 +222,7 @@ from __future__ import annotations
 
 from numba import njit
 
-from sim_core._kernels import _mtm_entries, _quat_log, _quat_of9
+from sim_core._kernels import _strain_angles
 
 
 @njit(cache=True, error_model="numpy", inline="always")
