@@ -14,6 +14,7 @@ import numpy as np
 #: wire dtype code -> numpy dtype (always little-endian)
 DTYPES: dict[str, np.dtype[Any]] = {"f8": np.dtype("<f8"), "i4": np.dtype("<i4")}
 DTYPE_NAMES: dict[str, str] = {"f8": "float64", "i4": "int32"}
+_F8, _I4 = np.dtype("<f8"), np.dtype("<i4")  # on a big-endian machine no native array is either
 
 
 class Array(msgspec.Struct, frozen=True, kw_only=True):
@@ -57,6 +58,13 @@ def to_array(values: Any, dtype: str | None = None) -> Array:
     Raises:
         ValueError: unknown ``dtype`` code, or an integer value that does not fit in int32.
     """
+    if type(values) is np.ndarray and dtype is None:
+        # the hot path (a service's every message): a native float64 or int32 array packs as is
+        # (tobytes copies in C order, whatever the strides), 3 -> ~1.2 us
+        if values.dtype is _F8:
+            return Array(dtype="f8", shape=values.shape, data=memoryview(values.tobytes()))
+        if values.dtype is _I4:
+            return Array(dtype="i4", shape=values.shape, data=memoryview(values.tobytes()))
     a = np.asarray(values)
     if dtype is None:
         dtype = "i4" if a.dtype.kind in "iub" else "f8"

@@ -11,7 +11,7 @@ from typing import Any, TypeVar
 
 import msgspec
 
-from protocol.messages import MESSAGE_TYPES, AnyMessage, Message, field_problem
+from protocol.messages import MESSAGE_TYPES, AnyMessage, Message, arrays_ok, field_problem
 
 M = TypeVar("M", bound=Message)
 
@@ -61,6 +61,8 @@ def decode(data: Any, type_: type[M]) -> M:
         msg = decoder.decode(_as_buffer(data, type_.__name__))
     except msgspec.DecodeError as exc:
         raise DecodeError(f"{type_.__name__}: {exc}") from None
+    if arrays_ok(type_)(msg):
+        return msg  # type: ignore[no-any-return]
     problem = field_problem(msg)
     if problem:
         raise DecodeError(f"{type_.__name__}: {problem}")
@@ -79,6 +81,7 @@ def make_decoder(type_: type[M]) -> Callable[[bytes | bytearray | memoryview], M
     if decoder is None:
         raise TypeError(f"make_decoder: {type_!r} is not a protocol message type")
     raw_decode, name, has_arrays = decoder.decode, type_.__name__, bool(type_.ARRAYS)
+    fast_ok = arrays_ok(type_)
 
     def decode_one(data: bytes | bytearray | memoryview) -> M:
         try:
@@ -87,7 +90,7 @@ def make_decoder(type_: type[M]) -> Callable[[bytes | bytearray | memoryview], M
             raise DecodeError(f"{name}: {exc}") from None
         except TypeError:  # not a buffer
             raise DecodeError(f"{name}: expected a bytes-like payload, got {type(data).__name__}") from None
-        if has_arrays:
+        if has_arrays and not fast_ok(msg):
             problem = field_problem(msg)
             if problem:
                 raise DecodeError(f"{name}: {problem}")
@@ -106,6 +109,8 @@ def decode_any(data: Any) -> Message:
         msg: Message = _ANY_DECODER.decode(_as_buffer(data, "message"))
     except msgspec.DecodeError as exc:
         raise DecodeError(f"message: {exc}") from None
+    if arrays_ok(type(msg))(msg):
+        return msg
     problem = field_problem(msg)
     if problem:
         raise DecodeError(f"{type(msg).__name__}: {problem}")

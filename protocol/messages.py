@@ -13,6 +13,7 @@ Schema evolution: a field may only be appended, and it must have a default.
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from typing import ClassVar, Union
 
 import msgspec
@@ -317,6 +318,68 @@ def field_problem(msg: Message) -> str:
                 bound = "".join(f", {k}={v}" for k, v in sizes.items() if k in spec)
                 return f"field {name}: expected shape {fmt_shape(spec)}{bound}, got {fmt_shape(shape)}"
     return ""
+
+
+_ITEMSIZE = {"f8": 8, "i4": 4}
+
+
+def _check_source(type_: type[Message]) -> str:
+    """Python source of ``arrays_ok`` for ``type_``: its ``ARRAYS`` spec unrolled into straight-line
+    tests (see `arrays_ok`)."""
+    lines = ["def arrays_ok(msg):"]
+    bound: set[str] = set()
+    optional = optional_fields(type_)
+    for name, (dtype, spec) in type_.ARRAYS.items():
+        lines.append(f"    v = msg.{name}")
+        if name in optional:
+            lines.append("    if v is not None:")
+            ind = "        "
+        else:
+            lines.append("    if v is None: return False")
+            ind = "    "
+        if dtype == "list":
+            lines.append(f"{ind}if type(v) is not list: return False")
+            dims = ["len(v)"]
+        else:
+            lines.append(f"{ind}if type(v) is not Array or v.dtype != {dtype!r}: return False")
+            lines.append(f"{ind}s = v.shape")
+            lines.append(f"{ind}if type(s) is not tuple or len(s) != {len(spec)}: return False")
+            dims = [f"s[{i}]" for i in range(len(spec))]
+        count = []
+        for dim, want in zip(dims, spec):
+            if isinstance(want, str):
+                if want in bound:
+                    lines.append(f"{ind}if {dim} != {want}: return False")
+                else:
+                    lines.append(f"{ind}{want} = {dim}")
+                    lines.append(f"{ind}if {want} < 0: return False")
+                    bound.add(want)
+                count.append(want)
+            else:
+                lines.append(f"{ind}if {dim} != {int(want)}: return False")
+                count.append(str(int(want)))
+        if dtype != "list":
+            size = " * ".join([*count, str(_ITEMSIZE[dtype])])
+            lines.append(f"{ind}d = v.data")
+            lines.append(f"{ind}if type(d) is not memoryview or d.nbytes != {size}: return False")
+    lines.append("    return True")
+    return "\n".join(lines) + "\n"
+
+
+@functools.cache
+def arrays_ok(type_: type[Message]) -> Callable[[Message], bool]:
+    """A fast test of a ``type_`` message's `Array` fields: True only if `field_problem` finds
+    nothing (the decoders' hot path; `field_problem` then names any problem).
+
+    Generated from ``type_.ARRAYS`` as straight-line code (each field's dtype code, shape and byte
+    length against constants or the sizes bound by earlier fields): 0.5-1 us against 4-11 us for
+    the general loop of `field_problem`. It may answer False for a message `field_problem` accepts
+    (a shape given as a list, bytes instead of a memoryview: constructed, not decoded), never True
+    for one it rejects (tested on random arrays).
+    """
+    scope: dict[str, object] = {"Array": Array}
+    exec(compile(_check_source(type_), f"<arrays_ok {type_.__name__}>", "exec"), scope)  # noqa: S102
+    return scope["arrays_ok"]  # type: ignore[return-value]
 
 
 def validate(msg: Message) -> None:

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 import threading
 
@@ -195,7 +196,7 @@ class ForcesService(Service):
                 self.log.warning("step %d rendered as no force (%d so far): %s", msg.step, self._bad_steps, exc)
             out = self.renderer.render(msg.sim_time, _NO_NODE, _NO_FORCE, max(msg.n_nodes, 1), None)
         self._steps += 1
-        self._force_N = float(np.linalg.norm(out.force_W))
+        self._force_N = math.hypot(*out.force_W.tolist())
         self._max_force_N = max(self._max_force_N, self._force_N)
         self.pub.put(HapticForce(
             step=msg.step, sim_time=msg.sim_time, trace_ns=msg.trace_ns, force_W=to_array(out.force_W), node=out.node,

@@ -42,8 +42,8 @@ GRIPPER_MAX_RATE = 2.0 * np.pi
 EARLY_STEP = 0.9
 #: lockstep: re-publish the last tick after this long without the next input, s.
 STALL_REPUBLISH_S = 1.0
-_EMPTY_I = np.zeros(0, np.int32)
-_EMPTY_3 = np.zeros((0, 3))
+#: no contacts: the (immutable) empty arrays of a ContactForces, packed once
+_NO_NODES, _NO_VECTORS = to_array(np.zeros(0, np.int32)), to_array(np.zeros((0, 3)))
 
 
 #: realtime: SCHED_FIFO priority of the stepping thread (``--priority fifo``; 1-99, low: above
@@ -208,9 +208,9 @@ class PhysicsService(Service):
         # subscription, which saves a delivery per step (~0.1 ms of CPU across the two processes)
         self.pub_contacts.put(ContactForces(
             step=k, sim_time=t, trace_ns=trace_ns, n_nodes=sim.params.n_nodes,
-            node=to_array(np.asarray(c.node, np.int32) if n else _EMPTY_I),
-            point_W=to_array(c.point if n else _EMPTY_3), normal_W=to_array(c.normal if n else _EMPTY_3),
-            force_W=to_array(c.force if n else _EMPTY_3), base_force_W=base_force, base_torque_W=base_torque))
+            node=to_array(np.asarray(c.node, np.int32)) if n else _NO_NODES,
+            point_W=to_array(c.point) if n else _NO_VECTORS, normal_W=to_array(c.normal) if n else _NO_VECTORS,
+            force_W=to_array(c.force) if n else _NO_VECTORS, base_force_W=base_force, base_torque_W=base_torque))
         if k % self._state_every == 0:
             self._publish_state()
         self.pub_tick.put_lazy(lambda: StepTick(step=k, sim_time=t, trace_ns=trace_ns))

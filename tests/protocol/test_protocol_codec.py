@@ -251,3 +251,69 @@ def test_numpy_of_consistent_arrays_including_empty_ones():
     for values in (np.arange(6.0).reshape(2, 3), np.zeros((0, 3)), np.array([1, -2, 3], np.int32)):
         view = to_array(values).numpy()
         assert view.shape == values.shape and view.dtype == values.dtype and np.array_equal(view, values)
+
+
+_ARRAY_TYPES = [t for t in MESSAGE_TYPES if t.ARRAYS]
+
+
+@st.composite
+def _messages_with_random_arrays(draw):
+    """A sample message whose array fields are replaced: each one consistent with sizes drawn per
+    letter (so whole messages are often valid), or None, or random dtype / shape / byte count."""
+    type_ = draw(st.sampled_from(_ARRAY_TYPES))
+    sizes = {letter: draw(st.integers(0, 3)) for letter in "nk"}
+    fields = {}
+    for name, (dtype, spec) in type_.ARRAYS.items():
+        shape = tuple(sizes[d] if isinstance(d, str) else d for d in spec)
+        kind = draw(st.sampled_from(["valid", "valid", "valid", "none", "random"]))
+        if kind == "none":
+            fields[name] = None
+        elif dtype == "list":
+            n = shape[0] if kind == "valid" else draw(st.integers(0, 4))
+            fields[name] = [f"j{i}" for i in range(n)]
+        else:
+            if kind == "random":
+                dtype = draw(st.sampled_from(["f8", "i4", "f4"]))
+                shape = tuple(draw(st.lists(st.integers(-1, 4), max_size=3)))
+            count = int(np.prod(shape)) if all(d >= 0 for d in shape) else 1
+            nbytes = count * (4 if dtype == "i4" else 8)
+            if kind == "random":
+                nbytes = max(0, nbytes + draw(st.sampled_from([0, 0, -8, 8, -4])))
+            fields[name] = Array(dtype=dtype, shape=shape, data=memoryview(bytes(nbytes)))
+    return msgspec.structs.replace(SAMPLES[type_.__name__], **fields)
+
+
+@settings(max_examples=1500, deadline=None)
+@given(_messages_with_random_arrays())
+def test_the_generated_array_check_agrees_with_field_problem(msg):
+    """`arrays_ok` (the decoders' fast path) accepts exactly what `field_problem` accepts, for arrays
+    as decoding makes them (tuple shapes, memoryview data); and decoding reports the same problem."""
+    from protocol.messages import arrays_ok, field_problem, optional_fields
+
+    problem = field_problem(msg)
+    assert arrays_ok(type(msg))(msg) == (problem == "")
+    required_none = any(getattr(msg, f) is None for f in type(msg).ARRAYS if f not in optional_fields(type(msg)))
+    if problem and not required_none:  # (msgspec itself rejects a required field left None)
+        with pytest.raises(DecodeError) as info:
+            decode(encode(msg), type(msg))
+        assert str(info.value) == f"{type(msg).__name__}: {problem}"
+
+
+def test_every_decoded_sample_takes_the_fast_check():
+    from protocol.messages import arrays_ok
+
+    for name, msg in SAMPLES.items():
+        assert arrays_ok(type(msg))(decode(encode(msg), type(msg))), name
+
+
+def test_to_array_of_native_arrays_copies_in_c_order():
+    src = np.arange(12.0).reshape(3, 4)
+    view = src[:, ::2]  # float64, not contiguous
+    arr = to_array(view)
+    assert arr.dtype == "f8" and arr.shape == (3, 2) and type(arr.shape) is tuple
+    np.testing.assert_array_equal(arr.numpy(), view)
+    src[0, 0] = -1.0
+    assert arr.numpy()[0, 0] == 0.0  # a copy
+    ints = to_array(np.array([[1, -2]], np.int32))
+    assert ints.dtype == "i4" and ints.shape == (1, 2) and ints.numpy().tolist() == [[1, -2]]
+    assert to_array(np.zeros((0, 3))).shape == (0, 3)
