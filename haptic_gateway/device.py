@@ -106,7 +106,9 @@ class HapticDevice(abc.ABC):
     """A haptic device. Subclasses set `spec` and implement `read` and `write_force`.
 
     Construct with a `DriverContext`; `open()` may raise `DeviceError`. ``read`` is called from
-    the sampling side only and ``write_force`` from the render thread only (two threads).
+    the sampling side only and ``write_force`` from the render side only: the gateway's render
+    thread, or, for a device that sends its force in replies (`on_reply`), the device's own
+    thread right before each reply.
     """
 
     spec: DeviceSpec
@@ -151,6 +153,17 @@ class HapticDevice(abc.ABC):
         new reading (lowest latency; the gateway then calls `read` inside it).
 
         Returns True if supported (the default returns False: the gateway uses `wait_reading`).
+        """
+        return False
+
+    def on_reply(self, callback: Callable[[], None] | None) -> bool:
+        """Ask a device whose force leaves only in its replies to its own readings (the UDP bridge
+        answers each state packet with a force packet) to call ``callback()`` from its own thread
+        right before each reply. The gateway then renders there, when the force leaves, instead of
+        in a render thread of its own: the force sent is evaluated at the moment it is sent (the
+        safety ramp included), and no thread wakes for a write the next reply would only carry.
+
+        Returns True if supported (the default returns False: the gateway runs a render thread).
         """
         return False
 

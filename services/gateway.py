@@ -85,8 +85,9 @@ class GatewayService(Service):
     """The gateway process (keys and types in the module docstring).
 
     `prepare` (before `run`) loads the scene, builds the parameters and the driver, and opens
-    it unless it needs the Zenoh session; `setup` declares the keys; `loop` runs a render thread
-    (`RateLoop` at ``--rate`` Hz: device write + RenderedForce) and the sampling side: a second
+    it unless it needs the Zenoh session; `setup` declares the keys; `loop` runs the render side
+    (device write + RenderedForce: a render thread, `RateLoop` at ``--rate`` Hz, or right before
+    each reply of a device that answers its readings, `on_reply`) and the sampling side: a second
     `RateLoop` for polled devices, the device's own thread for event-driven ones (`on_reading`),
     or `on_tick` in lockstep.
     """
@@ -99,6 +100,8 @@ class GatewayService(Service):
         self.core: GatewayCore  # built with the device (prepare or setup)
         self.latency = LatencyWindow()
         self.render_loop: RateLoop | None = None
+        self._render_at_reply = False
+        self._rate_mark = (time.monotonic(), 0)
         self._ready = False
 
     def prepare(self) -> None:
@@ -222,9 +225,10 @@ class GatewayService(Service):
                 self._trace_pending = False
                 self.e2e.add((time.monotonic_ns() - self._trace_ns) * 1e-9)
         self._force_seq += 1
-        self.pub_force.put(RenderedForce(seq=self._force_seq, stamp_ns=time.monotonic_ns(), step=step,
-                                         sim_time=sim_time, device=self.device_name,
-                                         force_D=vec3(self.core.f_D), saturated=saturated))
+        seq = self._force_seq
+        self.pub_force.put_lazy(lambda: RenderedForce(seq=seq, stamp_ns=time.monotonic_ns(), step=step,
+                                                      sim_time=sim_time, device=self.device_name,
+                                                      force_D=vec3(self.core.f_D), saturated=saturated))
 
     def _poll(self) -> None:
         self._sample_and_publish(time.monotonic() - self._t0)
@@ -241,27 +245,35 @@ class GatewayService(Service):
             self._sample_and_publish(time.monotonic() - self._t0)
 
     def loop(self) -> None:
-        """Run the render thread and the sampling side until stopped; then render zero.
+        """Run the render side and the sampling side until stopped; then render zero.
 
-        The force path (render thread: device write + RenderedForce) is separate from the
-        sampling side (OperatorCommand, which may block on congestion), so the safety ramp
-        never waits on the network.
+        The render side is a render thread, or, for a device whose force leaves only in its
+        replies (`HapticDevice.on_reply`: the UDP bridge), the device's thread right before each
+        reply: the force is rendered (safety ramp, clamp) when it is sent, and no thread wakes
+        for a write that only the next reply would carry. A render thread keeps the force path
+        (device write + RenderedForce) apart from the sampling side (OperatorCommand, which may
+        block on congestion), so the safety ramp never waits on the network.
         """
         assert self.device is not None
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         self._t0 = time.monotonic()
-        # the render ticks at the device rate, brought forward to each HapticForce's arrival (at
-        # most one tick per half period): in phase with the force stream, each force reaches the
-        # device as it arrives; the device is still written from this thread only
-        self.render_loop = RateLoop(self.params.rate_hz, self._render, self.stop_event, spin_s=0.0, wakeable=True)
-        render = threading.Thread(target=self._guarded(self.render_loop.run), name="gateway-render", daemon=True)
-        render.start()
+        render = None
+        self._render_at_reply = self.device.on_reply(self._render)
+        if not self._render_at_reply:
+            # the render ticks at the device rate, brought forward to each HapticForce's arrival
+            # (at most one tick per half period): in phase with the force stream, each force
+            # reaches the device as it arrives; the device is written from this thread only
+            self.render_loop = RateLoop(self.params.rate_hz, self._render, self.stop_event, spin_s=0.0, wakeable=True)
+            render = threading.Thread(target=self._guarded(self.render_loop.run), name="gateway-render", daemon=True)
+            render.start()
         try:
             self._run_sampling()
         finally:
             self.stop_event.set()
-            render.join(timeout=1.0)
+            if render is not None:
+                render.join(timeout=1.0)
             self.device.on_reading(None)
+            self.device.on_reply(None)
             self.core.source_lost("gateway", time.monotonic())
             self.core.expire(-float("inf"))  # gain 0 from now on
             self._render()
@@ -294,9 +306,17 @@ class GatewayService(Service):
         return {"samples": float(c.samples), "forces_in": float(c.forces_in),
                 "saturations": float(c.safety.saturations), "rejected_forces": float(c.safety.rejected),
                 "ignored_forces": float(c.safety.ignored), "rendered": float(self._force_seq),
-                "render_rate_hz": self.render_loop.rate_hz if self.render_loop else 0.0,
+                "render_rate_hz": self.render_loop.rate_hz if self.render_loop else self._reply_rate(),
                 "render_jitter_us": self.render_loop.jitter_s * 1e6 if self.render_loop else 0.0,
+                "render_at_reply": float(self._render_at_reply),
                 **self.latency.summary(), **device, **self._e2e_summary()}
+
+    def _reply_rate(self) -> float:
+        """Renders per second since the previous status (render-at-reply devices: the reply rate)."""
+        now, count = time.monotonic(), self._force_seq
+        last_t, last_count = self._rate_mark
+        self._rate_mark = (now, count)
+        return (count - last_count) / (now - last_t) if now > last_t else 0.0
 
     def _e2e_summary(self) -> dict[str, float]:
         """End-to-end latency, device sample in -> first device write of a force reflecting it, ms."""

@@ -75,10 +75,16 @@ class OpenHapticsUdpDevice(HapticDevice):
         self.sock: socket.socket | None = None
         self._thread: threading.Thread | None = None
         self._callback: Callable[[], None] | None = None
+        self._before_reply: Callable[[], None] | None = None
 
     def on_reading(self, callback: Callable[[], None] | None) -> bool:
         """Call ``callback()`` on the receiver thread after each valid packet (before the reply)."""
         self._callback = callback
+        return True
+
+    def on_reply(self, callback: Callable[[], None] | None) -> bool:
+        """Call ``callback()`` on the receiver thread right before each reply (after `on_reading`'s)."""
+        self._before_reply = callback
         return True
 
     def open(self) -> None:
@@ -151,12 +157,12 @@ class OpenHapticsUdpDevice(HapticDevice):
                 log.info("openhaptics-udp: serving client %s:%d", *addr)
             self.client = addr  # (with an allow list: the latest allowed sender)
         self._store(pkt.p_mm, pkt.gimbal, pkt.buttons, t_ns)
-        callback = self._callback
-        if callback is not None:
-            try:
-                callback()
-            except Exception as exc:  # noqa: BLE001  # the bridge never dies of a consumer error
-                self._warn.warn(f"openhaptics-udp: reading callback raised {type(exc).__name__}: {exc}")
+        for callback, what in ((self._callback, "reading"), (self._before_reply, "reply")):
+            if callback is not None:
+                try:
+                    callback()
+                except Exception as exc:  # noqa: BLE001  # the bridge never dies of a consumer error
+                    self._warn.warn(f"openhaptics-udp: {what} callback raised {type(exc).__name__}: {exc}")
         with self._lock:
             force = self._force
         try:

@@ -280,6 +280,63 @@ def test_physics_dying_zeroes_the_force_within_100ms(gateways) -> None:  # type:
     assert np.allclose(after[0].force_D.numpy(), [0.0, 1.0, 0.0])  # it was rendering when physics died
 
 
+def test_the_udp_bridge_renders_each_reply_when_it_leaves(gateways) -> None:  # type: ignore[no-untyped-def]
+    """With a device whose force leaves only in its replies the gateway renders right before each
+    reply, in the bridge's thread (no render thread): every reply carries the force rendered for
+    it (one RenderedForce per reply, the same numbers), and the staleness ramp is evaluated at the
+    replies themselves."""
+    import socket
+
+    from haptic_gateway.udp_protocol import format_state, parse_force
+    from protocol import ServiceStatus
+
+    port = free_udp_port()
+    gw = GatewayProc("--device", "openhaptics-udp", "--udp-port", str(port))
+    gateways.append(gw)
+    rendered = gw.sub("rendered_force", RenderedForce)
+    status = Subscriber(gw.session, keys.topic(gw.sim_id, "gateway", "status"), ServiceStatus)
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.settimeout(2.0)
+    feeder = ForceFeeder(gw, [0.05, 0.0, 0.02])  # -> (0.2, 0, -0.5) N on the stylus
+    replies: list[tuple[int, tuple[float, float, float]]] = []  # (receive time ns, force)
+
+    def exchange(seq: int) -> tuple[float, float, float]:
+        client.sendto(format_state((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0, seq=seq), ("127.0.0.1", port))
+        f = parse_force(client.recv(256)).force_N
+        replies.append((time.monotonic_ns(), f))
+        return f
+
+    try:
+        seq = itertools.count(1)
+        wait_until(lambda: np.allclose(exchange(next(seq)), [0.2, 0.0, -0.5]), 10.0, "the mapped force in a reply")
+        t_last = feeder.stop()
+        t_end = time.monotonic_ns() + 300_000_000
+        while time.monotonic_ns() < t_end:  # 1 kHz state packets, each answered
+            exchange(next(seq))
+            time.sleep(0.001)
+        info = status.wait(lambda m: m.info.get("rendered", 0.0) >= len(replies), timeout=5.0)
+    finally:
+        client.close()
+    assert info is not None and info.info["render_at_reply"] == 1.0
+    after = [(t, f) for t, f in replies if t > t_last]
+    mag = np.array([np.linalg.norm(f) for _, f in after])
+    # every reply is a render: the forces of the ramp, as the RenderedForce stream carries them
+    # (rounded as the wire's text has them), are those of the replies, one for one
+    full = np.linalg.norm([0.2, 0.0, -0.5])
+    wait_until(lambda: rendered.latest is not None and rendered.latest.stamp_ns > after[-1][0] - 5_000_000, 5.0,
+               "the last renders")
+    ramp_rendered = [tuple(m.force_D.numpy()) for m in rendered.drain() if 1e-9 < np.linalg.norm(m.force_D.numpy())
+                     < full - 1e-6]
+    ramp_replies = [f for (_, f), m in zip(after, mag) if 1e-9 < m < full - 1e-6]
+    assert ramp_replies and len(ramp_rendered) == len(ramp_replies)
+    np.testing.assert_allclose(ramp_rendered, ramp_replies, atol=1e-6)
+    t = (np.array([t for t, _ in after]) - t_last) * 1e-9
+    zero = np.flatnonzero(mag == 0.0)
+    assert len(zero) and t[zero[0]] <= 0.080 + 0.050  # zero 80 ms after the last force (+ transport)
+    assert np.all(mag[zero[0]:] == 0.0) and np.all(np.diff(mag) <= 1e-12)  # a ramp, down, then zero
+    assert any(0.0 < m < np.linalg.norm([0.2, 0.0, -0.5]) - 1e-9 for m in mag)  # replies inside the ramp
+
+
 TRAJECTORY = "t,x_mm,y_mm,z_mm,j4,j5,j6,buttons\n0,0,0,0,0,0,0,1\n100,0,0,-2000,0,0,0,1\n"  # -20 mm/s
 
 
