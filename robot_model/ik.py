@@ -92,6 +92,7 @@ class DLSSolver:
         n = model.nv
         self.winv = 1.0 / np.asarray(weights, dtype=float)
         self.scale = np.array([1.0, 1.0, 1.0] + [params.rotation_length] * 3)
+        self._scale2 = [float(v) ** 2 for v in self.scale]  # for `_cost` on plain floats
         self._scale_col = self.scale[:, None].copy()
         # load (or compile, once per machine: numba's cache) the step kernel now, not on the first
         # tick; with read-only bounds, as CatheterRobot passes its limits (a numba type of their own)
@@ -116,7 +117,7 @@ class DLSSolver:
         p = params or self.params
         q = np.minimum(np.maximum(q0, lb), ub)  # = np.clip, at a third of its call overhead
         X_err, e = self.error(q, target)
-        cost = _cost(e, self.scale)
+        cost = _cost(e, self._scale2)
         mu, it = 1.0, 0
         for it in range(1, p.max_iters + 1):
             if _reached(X_err, e, p):
@@ -134,7 +135,7 @@ class DLSSolver:
                 np.maximum(q_new, lb, out=q_new)  # guards round-off at the bounds
                 np.minimum(q_new, ub, out=q_new)
                 X_new, e_new = self.error(q_new, target)
-                cost_new = _cost(e_new, self.scale)
+                cost_new = _cost(e_new, self._scale2)
                 if cost_new < cost:
                     accepted = True
                     break
@@ -253,11 +254,16 @@ def _spd_solve_small(A, b, x):  # noqa: ANN001, ANN202 -- numba kernel
         x[i] = v / M[i, i] if M[i, i] != 0.0 else 0.0
 
 
-def _cost(e: np.ndarray, scale: np.ndarray) -> float:
-    es = e * scale
-    return float(es @ es)
+def _cost(e: np.ndarray, scale2: list[float]) -> float:
+    """|S e|^2 (``scale2``: the squared diagonal of S), on plain floats: a 6-vector's numpy
+    products and dot cost ~3x the arithmetic, and this runs twice a tick."""
+    e0, e1, e2, e3, e4, e5 = e.tolist()
+    s0, s1, s2, s3, s4, s5 = scale2
+    return s0 * e0 * e0 + s1 * e1 * e1 + s2 * e2 * e2 + s3 * e3 * e3 + s4 * e4 * e4 + s5 * e5 * e5
 
 
 def _reached(X_err: pin.SE3, e: np.ndarray, p: IKParams) -> bool:
-    t, w = X_err.translation, e[3:]
-    return bool(t @ t <= p.tol_position ** 2 and w @ w <= p.tol_rotation ** 2)
+    tx, ty, tz = X_err.translation.tolist()
+    _, _, _, wx, wy, wz = e.tolist()
+    return (tx * tx + ty * ty + tz * tz <= p.tol_position ** 2
+            and wx * wx + wy * wy + wz * wz <= p.tol_rotation ** 2)

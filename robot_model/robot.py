@@ -69,6 +69,8 @@ class CatheterRobot:
         self.lower = _readonly(self.model.lowerPositionLimit)
         self.upper = _readonly(self.model.upperPositionLimit)
         self.velocity_limit = _readonly(self.model.velocityLimit)
+        self._reach_dt: float | None = None  # `_reach` keeps the travel of the last dt
+        self._reach_q = self.velocity_limit
         self.effort_limit = _readonly(self.model.effortLimit)
         self._home = _readonly(self._config_from(self._home_table(home), "home", fill=self.neutral()))
         self.ik_params = ik_params or IKParams()
@@ -210,9 +212,11 @@ class CatheterRobot:
         """Per-call joint travel allowed by the velocity limits, m / rad (None: unlimited)."""
         if dt is None:
             return None
-        if not (np.isfinite(dt) and dt > 0.0):
+        if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0.0):
             raise RobotModelError(f"ik: dt={dt!r} s must be a positive finite time step (or None)")
-        return self.velocity_limit * dt
+        if dt != self._reach_dt:  # the same dt every tick: its travel is computed once
+            self._reach_dt, self._reach_q = dt, _readonly(self.velocity_limit * dt)
+        return self._reach_q
 
     def _limit_reason(self, q: np.ndarray, X_err: pin.SE3, eps: float = 1e-12) -> str:
         """Why a solution within the position limits missed the target: "joint_limit" when a
@@ -308,15 +312,19 @@ def _build_model(xml: str, source: str, X_W_base: pin.SE3) -> pin.Model:
 
 def _velocity_scale(dq: np.ndarray, reach: np.ndarray) -> float:
     """Largest s <= 1 with |s dq_i| <= reach_i for all i: the step keeps its direction."""
-    ratio = np.abs(dq) / reach
-    worst = float(ratio.max()) if ratio.size else 0.0
+    worst = 0.0
+    for a, b in zip(dq.tolist(), reach.tolist()):  # plain floats: 7 numpy ufuncs cost ~4x this loop
+        r = abs(a) / b if b > 0.0 else (math.inf if a else 0.0)  # (a zero limit holds its joint)
+        if r > worst:
+            worst = r
     return 1.0 if worst <= 1.0 else 1.0 / worst
 
 
 def _errors(X_err: pin.SE3) -> tuple[float, float]:
-    """(position error m, rotation angle rad) of X_err; the same sums as np.linalg.norm."""
-    t, w = X_err.translation, pin.log3(X_err.rotation)
-    return math.sqrt(t.dot(t)), math.sqrt(w.dot(w))
+    """(position error m, rotation angle rad) of X_err, on plain floats."""
+    tx, ty, tz = X_err.translation.tolist()
+    wx, wy, wz = pin.log3(X_err.rotation).tolist()
+    return math.sqrt(tx * tx + ty * ty + tz * tz), math.sqrt(wx * wx + wy * wy + wz * wz)
 
 
 def _result(q: np.ndarray, err: tuple[float, float], iters: int, p: IKParams, reason: str) -> IKResult:

@@ -90,8 +90,10 @@ class KinematicsCore:
         if not any(values):
             return True  # a zero increment (clutch held, stylus still) leaves the target as it is
         self.settled = False
-        self.X_W_target = pin.SE3(pin.exp3(np.asarray(drot_W, float)) @ self.X_W_target.rotation,
-                                  self.X_W_target.translation + dp_W)
+        R = self.X_W_target.rotation
+        if any(values[3:]):  # (a pure translation, the common increment, keeps R: exp3(0) = I)
+            R = pin.exp3(np.asarray(drot_W, float)) @ R
+        self.X_W_target = pin.SE3(R, self.X_W_target.translation + dp_W)
         return True
 
     def apply_command(self, msg: OperatorCommand) -> bool:
