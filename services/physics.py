@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import struct
 import threading
 import time
 from collections import deque
@@ -42,6 +43,7 @@ GRIPPER_MAX_RATE = 2.0 * np.pi
 EARLY_STEP = 0.9
 #: lockstep: re-publish the last tick after this long without the next input, s.
 STALL_REPUBLISH_S = 1.0
+_unpack3, _unpack4 = struct.Struct("<3d").unpack, struct.Struct("<4d").unpack
 #: no contacts: the (immutable) empty arrays of a ContactForces, packed once
 _NO_NODES, _NO_VECTORS = to_array(np.zeros(0, np.int32)), to_array(np.zeros((0, 3)))
 
@@ -102,6 +104,7 @@ class PhysicsService(Service):
         self._paused = False
         self._reset = False
         self._step_times: deque[float] = deque(maxlen=1000)
+        self._applied: tuple[tuple[float, ...], tuple[float, ...]] | None = None  # last gripper pose set
         self._rtf = 0.0
         self._rate_mark = (time.perf_counter(), 0)
 
@@ -170,24 +173,33 @@ class PhysicsService(Service):
         """
         if pose is None:
             return
-        p_target, q_target = pose.p_W.numpy(), pose.quat_W.numpy()
-        p_now, q_now = self.sim.gripper_pose()
-        # scalar math on the 3- and 4-vectors: NumPy's norm / arccos / dot cost ~20 us a step here
-        dp = p_target - p_now
-        dx, dy, dz = dp.tolist()
+        # plain floats on the 3- and 4-vectors (numpy's arrays, norm, dot and arccos cost ~20 us a
+        # step here): the message's bytes unpacked (decoding checked their dtype and length), the
+        # pose set last (the gripper moves only here, and `_maybe_reset` forgets it)
+        p_target, q_target = _unpack3(pose.p_W.data), _unpack4(pose.quat_W.data)
+        if self._applied is None:
+            p_now, q_now = (tuple(a.tolist()) for a in self.sim.gripper_pose())
+        else:
+            p_now, q_now = self._applied
+        dx, dy, dz = p_target[0] - p_now[0], p_target[1] - p_now[1], p_target[2] - p_now[2]
         dist, max_dist = math.sqrt(dx * dx + dy * dy + dz * dz), GRIPPER_MAX_SPEED * self.dt
-        p_new = p_target if dist <= max_dist else p_now + dp * (max_dist / dist)
+        p_new = p_target
+        if dist > max_dist:
+            f = max_dist / dist
+            p_new = (p_now[0] + dx * f, p_now[1] + dy * f, p_now[2] + dz * f)
         # angle between the two orientations from the quaternion dot product (no scipy on the
         # common path, where the robot turns less than the bound in a step)
-        cos_half = abs(sum(a * b for a, b in zip(q_now.tolist(), q_target.tolist())))
+        cos_half = abs(q_now[0] * q_target[0] + q_now[1] * q_target[1] + q_now[2] * q_target[2]
+                       + q_now[3] * q_target[3])
         angle = 2.0 * math.acos(min(1.0, cos_half))
         max_angle = GRIPPER_MAX_RATE * self.dt
         q_new = q_target
         if angle > max_angle:
             r_now = Rotation.from_quat(q_now)
             rotvec = (Rotation.from_quat(q_target) * r_now.inv()).as_rotvec()
-            q_new = (Rotation.from_rotvec(rotvec * (max_angle / angle)) * r_now).as_quat()
+            q_new = tuple((Rotation.from_rotvec(rotvec * (max_angle / angle)) * r_now).as_quat().tolist())
         self.sim.set_gripper_pose(p_new, q_new)
+        self._applied = (p_new, q_new)
 
     def _step_once(self, pose: GripperPose | None) -> None:
         self._apply_pose(pose)
@@ -202,8 +214,9 @@ class PhysicsService(Service):
         base_force, base_torque = to_array(force), to_array(torque)
         self.pub_wrench.put_lazy(lambda: BaseWrench(step=k, sim_time=t, trace_ns=trace_ns, force_W=base_force,
                                                     torque_W=base_torque))
-        c = sim.contacts()
-        n = len(c.node)
+        # (a step without contacts, the common case outside a vessel's bends, copies none out)
+        c = sim.contacts() if sim.stats.active_contacts else None
+        n = 0 if c is None else len(c.node)
         # the base wrench rides along (schema 3): the forces service then needs no BaseWrench
         # subscription, which saves a delivery per step (~0.1 ms of CPU across the two processes)
         self.pub_contacts.put(ContactForces(
@@ -226,6 +239,7 @@ class PhysicsService(Service):
         if self._reset:
             self._reset = False
             self.sim.reset()
+            self._applied = None
             self._poses.clear()
             self.log.info("simulation reset")
 

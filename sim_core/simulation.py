@@ -157,18 +157,22 @@ def _as_vec(x: Any, n: int, what: str) -> np.ndarray:
     # handed to the compiled kernels as a read-only type they would be compiled again for
     a = np.array(x, dtype=float).reshape(-1)
     # math.isfinite on the few values: np.isfinite(a).all() costs ~4 us per call on a 3-vector
-    if a.shape != (n,) or not all(math.isfinite(v) for v in a.tolist()):
+    if a.shape != (n,) or not all(map(math.isfinite, a.tolist())):
         raise GripperPoseError(f"{what} must be {n} finite numbers, got {x!r}")
     return a
 
 
 def _quat_to_R(q_xyzw: Any) -> np.ndarray:
-    q = _as_vec(q_xyzw, 4, "quaternion (x, y, z, w)")
-    if math.hypot(*q.tolist()) < 1e-12:
+    x, y, z, w = _as_vec(q_xyzw, 4, "quaternion (x, y, z, w)").tolist()
+    if math.hypot(x, y, z, w) < 1e-12:
         raise GripperPoseError(f"quaternion {q_xyzw!r} has zero norm; expected a unit (x, y, z, w)")
-    R = np.empty((3, 3))
-    K.quat_to_mat(q, R)
-    return R
+    # K.quat_to_mat's operations, in its order, on plain floats (bit for bit the same; tested):
+    # a kernel call costs more than these few products in its argument dispatch
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array([[1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
+                     [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
+                     [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)]])
 
 
 def _R_to_quat(R: np.ndarray) -> np.ndarray:
@@ -978,7 +982,8 @@ class Simulation:
     def contacts(self) -> Contacts:
         """Active contacts of the last step (fresh arrays), forces on the catheter (N)."""
         c = self._active_contacts()
-        return Contacts(*(np.array(getattr(c, f)) for f in Contacts.__dataclass_fields__))
+        return Contacts(c.node.copy(), c.segment.copy(), c.s.copy(), c.point.copy(), c.normal.copy(),
+                        c.force.copy(), c.normal_force.copy(), c.friction_force.copy())
 
     def node_contact_forces(self) -> np.ndarray:
         """Contact forces grouped per node (the study's ordered list), (n, 3) N, world frame."""

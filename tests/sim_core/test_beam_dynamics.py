@@ -68,6 +68,20 @@ def test_set_gripper_pose_copies_its_arrays_and_takes_read_only_views():
     sim.step(1)
     assert sim.node_positions()[0] == pytest.approx([2e-4, 0.0, 0.0], abs=1e-15)
 
+def test_the_gripper_rotation_is_the_kernels_quaternion_map_bit_for_bit():
+    """`set_gripper_pose` turns the quaternion into the target rotation on plain floats (cheaper
+    than a kernel call): the same operations as `quat_to_mat`, so the same bits, unit or not."""
+    from sim_core import _kernels as K
+    from sim_core.simulation import _quat_to_R
+
+    rng = np.random.default_rng(7)
+    for scale in (1e-6, 1.0, 1e3):
+        for q in rng.normal(size=(5000, 4)) * scale:
+            R = np.empty((3, 3))
+            K.quat_to_mat(q, R)
+            assert np.array_equal(_quat_to_R(q), R)
+
+
 def test_the_newton_guess_follows_an_unevenly_driven_gripper():
     """In the stack the gripper pose and the physics steps are not in phase: the base moves by 0, 1
     or 2 increments a step. The guess that moves the catheter with the gripper's unpredicted
