@@ -24,7 +24,10 @@ on a shared virtual machine this floor can exceed the latency target by itself.
 launcher, the C client) used over the measured window, from ``/proc``, as a fraction of one core:
 on a machine the stack saturates, it says which process takes the cores.
 
-``service_status`` is each service's last ``ServiceStatus`` (loop rate and its own figures).
+``service_status`` is each service's last ``ServiceStatus`` (loop rate and its own figures);
+``input_age_ms`` gathers from them how old the device sample behind each hop's input was when
+the hop took it up (kinematics at its tick, physics at the step on its pose, forces at the
+render): where the latency builds up, without ``--hops``' extra subscriber.
 
 ``--hops`` also subscribes to every topic of the chain and reports, per topic, the age of the
 device sample a message descends from when it was published (``stamp_ns - trace_ns``; all stamps
@@ -250,6 +253,11 @@ def main() -> int:
         "targets": {"e2e_latency_ms_p99": 5.0, "physics_real_time_factor": 1.0},
         "cpu_share_of_one_core": shares,
         "machine_floor_before_start": floor,
+        # each hop's own figure (no extra subscriber): how old the device sample behind its
+        # input was when it took it up (kinematics: at its tick; physics: at the step on its
+        # pose; forces: at the render), median / p99 over each service's last 4096 inputs
+        "input_age_ms": {name: {k: st[f"input_age_{k}_ms"] for k in ("median", "p99")}
+                         for name, st in statuses.items() if "input_age_median_ms" in st},
         "service_status": statuses,
     }
     if args.hops:

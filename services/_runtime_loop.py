@@ -107,3 +107,36 @@ class RateLoop:
             if behind > 0:  # overran by more than a whole period: skip, do not burst
                 self.overruns += behind
                 k += behind
+
+
+class LatencyWindow:
+    """Ring buffer of the last ``n`` latencies (s) with their median and p99 (figures for a status).
+
+    `add_age` records how old a message's device sample is now, from its ``trace_ns`` header
+    (``time.monotonic_ns()`` when the sample entered the gateway; 0 = unknown, not recorded):
+    each hop of the chain reports where the end-to-end latency builds up, without a subscriber
+    of its own on every topic.
+    """
+
+    def __init__(self, n: int = 4096) -> None:
+        self.values = np.zeros(n)
+        self.count = 0
+
+    def add(self, seconds: float) -> None:
+        self.values[self.count % len(self.values)] = seconds
+        self.count += 1
+
+    def add_age(self, trace_ns: int) -> None:
+        """Record ``now - trace_ns`` (monotonic clock) unless ``trace_ns`` is 0."""
+        if trace_ns:
+            self.add((time.monotonic_ns() - trace_ns) * 1e-9)
+
+    def summary(self, prefix: str = "latency", unit: str = "us") -> dict[str, float]:
+        """``{prefix}_median_{unit}``, ``{prefix}_p99_{unit}`` (``unit`` "us" or "ms") over the window;
+        an empty dict before any value."""
+        if self.count == 0:
+            return {}
+        v = self.values[: min(self.count, len(self.values))]
+        scale = 1e6 if unit == "us" else 1e3
+        return {f"{prefix}_median_{unit}": float(np.median(v)) * scale,
+                f"{prefix}_p99_{unit}": float(np.percentile(v, 99)) * scale}

@@ -64,7 +64,7 @@ from services._forces_render import (
     StepPairer,
     point_at_node,
 )
-from services.runtime import Service, Subscriber, add_runtime_args
+from services.runtime import LatencyWindow, Service, Subscriber, add_runtime_args
 from sim_core.forces import GROUPING_MODELS, MODES
 
 __all__ = ["WRENCH_HISTORY", "ForcesConfigError", "ForcesParams", "ForcesService", "HapticRenderer",
@@ -111,6 +111,7 @@ class ForcesService(Service):
         polled = self.clock == "realtime"  # realtime: the newest step wins (module docstring)
         self._inbox: list[ContactForces] = []
         self._stale = 0
+        self._contacts_age = LatencyWindow()
         self._wrench_sub: Subscriber[BaseWrench] | None = None
         self._wrench_wanted = True  # False once the ContactForces carry the base wrench
         self._sync_wrench_subscription()
@@ -188,6 +189,7 @@ class ForcesService(Service):
 
     # -- output (under the lock) -------------------------------------------------------------
     def _publish(self, msg: ContactForces, base_W: np.ndarray | None) -> None:
+        self._contacts_age.add_age(msg.trace_ns)  # how old the device sample behind this step is now
         try:
             out = self.renderer.render(msg.sim_time, msg.node.numpy(), msg.force_W.numpy(), msg.n_nodes, base_W)
         except ValueError as exc:  # bad contacts (node out of range, NaN): render no force, never die
@@ -218,6 +220,7 @@ class ForcesService(Service):
                 "max_haptic_force_N": self._max_force_N,
                 "stale_steps": float(self._stale),
                 "wrench_subscribed": float(self._wrench_sub is not None),
+                **self._contacts_age.summary("input_age", "ms"),
             }
 
 

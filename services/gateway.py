@@ -44,6 +44,7 @@ from protocol import (
     to_array,
 )
 from services.runtime import (
+    LatencyWindow,
     LivelinessWatcher,
     Publisher,
     RateLoop,
@@ -59,26 +60,6 @@ WATCHED_SERVICES = ("physics", "forces")
 def vec3(a: np.ndarray) -> Array:
     """A float64 (3,) array as a protocol `Array` (the fast path of `to_array` for the hot loop)."""
     return Array(dtype="f8", shape=(3,), data=memoryview(a.astype("<f8", copy=False).tobytes()))
-
-
-class LatencyWindow:
-    """Ring buffer of latencies (s) with median and p99."""
-
-    def __init__(self, n: int = LATENCY_WINDOW) -> None:
-        self.values = np.zeros(n)
-        self.count = 0
-
-    def add(self, seconds: float) -> None:
-        self.values[self.count % len(self.values)] = seconds
-        self.count += 1
-
-    def summary(self) -> dict[str, float]:
-        """``latency_median_us``, ``latency_p99_us`` over the window (empty dict before any)."""
-        if self.count == 0:
-            return {}
-        v = self.values[: min(self.count, len(self.values))]
-        return {"latency_median_us": float(np.median(v)) * 1e6,
-                "latency_p99_us": float(np.percentile(v, 99)) * 1e6}
 
 
 class GatewayService(Service):

@@ -52,7 +52,7 @@ from services._kinematics_core import (
     KinematicsCore,
     scene_home_pose,
 )
-from services.runtime import LivelinessWatcher, Service, add_runtime_args
+from services.runtime import LatencyWindow, LivelinessWatcher, Service, add_runtime_args
 
 _ZERO3 = np.zeros(3)
 
@@ -89,6 +89,8 @@ class KinematicsService(Service):
         self._watcher: LivelinessWatcher | None = None
         self._warned: dict[str, float] = {}
         self._bad_inputs = 0
+        self._command_age = LatencyWindow()  # realtime: the newest command's device sample, at its tick
+        self._aged_trace = 0
 
     # -- declaration ---------------------------------------------------------------
     def setup(self) -> None:
@@ -211,6 +213,9 @@ class KinematicsService(Service):
 
     def _tick(self) -> None:
         self.poll_inputs()
+        if self._trace_ns != self._aged_trace:  # a command arrived: how old its device sample is now
+            self._aged_trace = self._trace_ns
+            self._command_age.add_age(self._trace_ns)
         # the velocity limit of this solve: the time since the last one, at most a period (a tick
         # brought forward by an input comes less than a period after the previous one)
         now = time.perf_counter()
@@ -246,6 +251,7 @@ class KinematicsService(Service):
             "clipped_fraction": self._clipped / self._solves if self._solves else 0.0,
             "solves": float(self._solves),
             "bad_inputs": float(self._bad_inputs),
+            **self._command_age.summary("input_age", "ms"),
         }
 
 

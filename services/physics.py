@@ -31,7 +31,7 @@ from scipy.spatial.transform import Rotation
 
 from protocol import (BaseWrench, CatheterState, ContactForces, GripperPose, SimControl, StepTick,
                       to_array)
-from services.runtime import LivelinessWatcher, Service, add_runtime_args
+from services.runtime import LatencyWindow, LivelinessWatcher, Service, add_runtime_args
 
 #: fastest gripper motion the physics follows per step: m/s and rad/s (the robot's drive
 #: limits are 0.15 m/s and 2π rad/s; see `PhysicsService._apply_pose`).
@@ -107,6 +107,7 @@ class PhysicsService(Service):
         self._applied: tuple[tuple[float, ...], tuple[float, ...]] | None = None  # last gripper pose set
         self._rtf = 0.0
         self._rate_mark = (time.perf_counter(), 0)
+        self._pose_age = LatencyWindow()  # realtime: device sample's age when a step starts on its pose
 
     # -- declaration ---------------------------------------------------------------
     def setup(self) -> None:
@@ -331,6 +332,8 @@ class PhysicsService(Service):
                 t_wall0, sim_t0 = now - 0.0, float(self.sim.time)
             with self._lock:
                 self._pose_new = False
+            if new and pose is not None:  # how old the device sample behind this pose is now
+                self._pose_age.add_age(pose.trace_ns)
             self._step_once(pose)
             window.append((time.perf_counter(), float(self.sim.time)))
             if len(window) > 10:
@@ -373,6 +376,7 @@ class PhysicsService(Service):
             "sched_fifo_priority": float(sched_value) if sched == "fifo" else 0.0,
             "nice": float(sched_value) if sched == "nice" else 0.0,
             "contacts": float(getattr(self, "_last_contacts", 0)),
+            **self._pose_age.summary("input_age", "ms"),
             "sim_time": float(self.sim.time) if hasattr(self, "sim") else 0.0,
             "step": float(self.sim.step_index) if hasattr(self, "sim") else 0.0,
         }

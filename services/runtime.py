@@ -7,7 +7,7 @@ Zenoh session (docs/runtime.md for the discovery scheme), the liveliness token
 clean shutdown within 2 s on SIGINT/SIGTERM.
 
 Helpers for tests and tools that are not services: `open_session`, `Publisher`,
-`Subscriber`, `LivelinessWatcher`, `wait_alive`, `free_endpoint`, `RateLoop`.
+`Subscriber`, `LivelinessWatcher`, `wait_alive`, `free_endpoint`, `RateLoop`, `LatencyWindow`.
 """
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ import zenoh
 
 from protocol import Message, ServiceStatus, keys
 from services._runtime_log import configure_logging
-from services._runtime_loop import RateLoop
+from services._runtime_loop import LatencyWindow, RateLoop
 from services._runtime_pubsub import (
     LivelinessWatcher,
     Publisher,
@@ -47,7 +47,7 @@ from services._runtime_signals import on_signals
 from sim_core.scene import ConfigError, Scene, load_scene
 
 __all__ = [
-    "DEFAULT_RENDEZVOUS", "QOS", "LivelinessWatcher", "Publisher", "RateLoop", "Service",
+    "DEFAULT_RENDEZVOUS", "QOS", "LatencyWindow", "LivelinessWatcher", "Publisher", "RateLoop", "Service",
     "SessionError", "Subscriber", "add_runtime_args", "configure_logging", "free_endpoint",
     "open_session", "qos_kwargs", "rendezvous", "run_main", "runtime_args", "wait_alive", "zenoh_config",
 ]

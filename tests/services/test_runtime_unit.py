@@ -518,3 +518,20 @@ def test_setup_failure_is_exit_code_1_and_releases_the_session(caplog):
     assert svc.run() == 1
     assert svc.state == "error" and svc.error == "OSError: device not found"
     assert svc.session is not None and svc.session.is_closed()
+
+
+def test_latency_window_ages_and_percentiles() -> None:
+    from services.runtime import LatencyWindow
+
+    w = LatencyWindow(n=100)
+    assert w.summary() == {}
+    w.add_age(0)  # an unknown trace stamp is not an age
+    assert w.count == 0
+    stamp = time.monotonic_ns() - 3_000_000  # a sample that entered 3 ms ago
+    w.add_age(stamp)
+    assert 3.0 <= w.summary("input_age", "ms")["input_age_median_ms"] < 1000.0
+    for k in range(200):  # the ring keeps the last 100: 100 .. 199 ms
+        w.add(k * 1e-3)
+    s = w.summary("age", "ms")
+    assert s["age_median_ms"] == pytest.approx(149.5) and s["age_p99_ms"] == pytest.approx(198.01)
+    assert w.summary()["latency_median_us"] == pytest.approx(149500.0)
