@@ -3,10 +3,13 @@
 Starts ``cathlab up`` (realtime, headless, default scene, the ``openhaptics-udp`` device) and the
 real C client built against the mock HD library, which sends device state packets at 1 kHz
 (clutch held, stylus pushing along −Z_D). The gateway measures, for every device packet whose
-effect comes back, the time from the packet entering the gateway to the first device write of a
-force that reflects it, through gateway → kinematics → [fmu] → physics → forces → gateway
-(the ``trace_ns`` header field carries the packet's arrival stamp along the chain). The UDP reply
-carrying that force leaves on the next packet, ≤ 1 ms later at 1 kHz. Figures are read from the
+effect comes back, the time from the packet entering the gateway to the first force packet that
+reflects it leaving the gateway, through gateway → kinematics → [fmu] → physics → forces → gateway
+(the ``trace_ns`` header field carries the packet's arrival stamp along the chain). The UDP bridge
+sends a force only in its reply to a state packet, and the gateway renders right before each
+reply (`HapticDevice.on_reply`), so the figure is taken at the reply that carries the force: it
+includes the wait for the next packet (≤ 1 ms at 1 kHz). (Before 2026-12-20's third stop it was
+taken at the render thread's write, which that reply then carried ≤ 1 ms later.) Figures are read from the
 services' ``ServiceStatus`` at the end of the run; the latency percentiles cover the gateway's last
 ``--e2e-window`` samples (default 500: the steady state at the end of the run, not the start-up).
 
