@@ -101,6 +101,9 @@ class MappingParams:
                    translation_scale=(1.0, 1.0, 1.0), rotation_scale=(1.0, 1.0, 1.0), force_scale=1.0)
 
 
+_TWO_PI = 2.0 * np.pi
+
+
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Wrap angles (rad) into [-pi, pi), in place, so a gimbal crossing +-pi gives a small increment."""
     a += np.pi
@@ -121,17 +124,18 @@ class OperatorMapper:
         self.R_WG = signed_permutation(params.rotation_map, _ANGLES, "rotation_map")
         self.s_trans = _vec3(params.translation_scale, "translation_scale")
         self.s_rot = _vec3(params.rotation_scale, "rotation_scale")
-        self.p_D_ref = np.zeros(3)
-        self.gimbal_ref = np.zeros(3)
         self.dp_W = np.zeros(3)
         self.drot_W = np.zeros(3)
-        self._dgim = np.zeros(3)
         self.clutch = False
         # A signed permutation applied as a gather: (A v)_i = sign_i * v[src_i]; scale folded in.
-        self._src_t = np.abs(self.A_WD).argmax(axis=1)
-        self._k_t = self.s_trans * self.A_WD[np.arange(3), self._src_t]
-        self._src_r = np.abs(self.R_WG).argmax(axis=1)
-        self._k_r = self.s_rot * self.R_WG[np.arange(3), self._src_r]
+        # Plain Python numbers: the step runs for every device packet (1 kHz), and numpy's calls on
+        # 3-vectors cost several times their arithmetic there.
+        src_t = np.abs(self.A_WD).argmax(axis=1)
+        src_r = np.abs(self.R_WG).argmax(axis=1)
+        self._gather_t = tuple(zip(src_t.tolist(), (self.s_trans * self.A_WD[np.arange(3), src_t]).tolist()))
+        self._gather_r = tuple(zip(src_r.tolist(), (self.s_rot * self.R_WG[np.arange(3), src_r]).tolist()))
+        self._p_ref = (0.0, 0.0, 0.0)
+        self._g_ref = (0.0, 0.0, 0.0)
 
     def step(self, p_D: np.ndarray, gimbal: np.ndarray, buttons: int) -> None:
         """Update ``dp_W``, ``drot_W`` and ``clutch`` from one reading.
@@ -142,19 +146,24 @@ class OperatorMapper:
             buttons: bitmask; bit 0 (button 1) is the clutch.
         """
         held = bool(buttons & BUTTON_1)
+        p = tuple(p_D.tolist()) if isinstance(p_D, np.ndarray) else tuple(map(float, p_D))
+        g = tuple(gimbal.tolist()) if isinstance(gimbal, np.ndarray) else tuple(map(float, gimbal))
         if held and self.clutch:  # dp_W = s_trans * A_WD (p_D - p_ref); drot_W likewise
-            np.subtract(p_D, self.p_D_ref, out=self._dgim)
-            self._dgim.take(self._src_t, out=self.dp_W)  # the method: np.take's wrapper costs ~3 us
-            self.dp_W *= self._k_t
-            np.subtract(gimbal, self.gimbal_ref, out=self._dgim)
-            wrap_angle(self._dgim)
-            self._dgim.take(self._src_r, out=self.drot_W)
-            self.drot_W *= self._k_r
+            r = self._p_ref
+            d = (p[0] - r[0], p[1] - r[1], p[2] - r[2])
+            for i, (src, k) in enumerate(self._gather_t):
+                self.dp_W[i] = d[src] * k
+            r = self._g_ref
+            # wrapped into [-pi, pi) as `wrap_angle` does (Python's float % is numpy's np.mod)
+            d = ((g[0] - r[0] + np.pi) % _TWO_PI - np.pi, (g[1] - r[1] + np.pi) % _TWO_PI - np.pi,
+                 (g[2] - r[2] + np.pi) % _TWO_PI - np.pi)
+            for i, (src, k) in enumerate(self._gather_r):
+                self.drot_W[i] = d[src] * k
         else:  # released, or just pressed: the reference resets, no jump
             self.dp_W.fill(0.0)
             self.drot_W.fill(0.0)
-        self.p_D_ref[:] = p_D
-        self.gimbal_ref[:] = gimbal
+        self._p_ref = p
+        self._g_ref = g
         self.clutch = held
 
     def force_to_device(self, f_W: np.ndarray, out: np.ndarray) -> np.ndarray:

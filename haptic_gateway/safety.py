@@ -126,7 +126,8 @@ def clamp_norm(f: np.ndarray, max_norm: float, counter: ForceSafety | None = Non
     Returns:
         True if ``f`` was clamped or zeroed.
     """
-    norm = math.sqrt(float(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]))
+    fx, fy, fz = f.tolist()  # plain floats: numpy scalars cost ~10x their arithmetic
+    norm = math.sqrt(fx * fx + fy * fy + fz * fz)
     if not math.isfinite(norm):
         f.fill(0.0)
         return True

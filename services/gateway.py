@@ -112,6 +112,7 @@ class GatewayService(Service):
         if self.device is None:
             self._open_device(self.session)
         self.dt = float(self.scene.simulation.dt)
+        self._lockstep = self.lockstep  # (a property through the scene: read once, not per packet)
         self._last_state_t = -1.0
         self._sample_lock = threading.Lock()
         self._cmd_seq = 0
@@ -174,7 +175,7 @@ class GatewayService(Service):
             return
         reading, event = out
         m = self.core.mapper
-        sim_time = device_t if self.lockstep else 0.0
+        sim_time = device_t if self._lockstep else 0.0
         self._cmd_seq += 1  # seq and stamp filled here: the publisher then sends the struct as is
         t_rx_ns = getattr(self.device, "t_rx_ns", 0)
         now_ns = time.monotonic_ns()

@@ -26,6 +26,29 @@ def feed(mapper: OperatorMapper, p_mm, gimbal=(0, 0, 0), buttons=BUTTON_1):  # t
     return mapper.dp_W.copy(), mapper.drot_W.copy()
 
 
+def test_increments_are_the_matrix_formulas_on_random_readings() -> None:
+    """dp_W = s_trans * A_WD (p_D - p_ref) and drot_W = s_rot * R_WG wrap(g - g_ref), bit for bit,
+    over random readings with the clutch pressed and released (the step works on plain floats)."""
+    from haptic_gateway.mapping import wrap_angle
+
+    params = MappingParams(axis_map=("-z", "+y", "+x"), rotation_map=("-j6", "+j4", "+j5"),
+                           translation_scale=(0.05, 0.5, 2.0), rotation_scale=(1.5, 0.25, 1.0), force_scale=1.0)
+    m = OperatorMapper(params)
+    rng = np.random.default_rng(11)
+    p_ref, g_ref, held_before = Z3, Z3, False
+    for _ in range(2000):
+        p, g = rng.normal(size=3) * 0.05, rng.uniform(-math.pi, math.pi, size=3)
+        held = bool(rng.random() < 0.8)
+        m.step(p, g, BUTTON_1 if held else 0)
+        if held and held_before:
+            want_p = (m.s_trans * (m.A_WD @ (p - p_ref)))
+            want_r = (m.s_rot * (m.R_WG @ wrap_angle(g - g_ref)))
+            assert np.array_equal(m.dp_W, want_p) and np.array_equal(m.drot_W, want_r)
+        else:
+            assert not m.dp_W.any() and not m.drot_W.any()
+        p_ref, g_ref, held_before = p, g, held
+
+
 def test_study_axis_map_matrix() -> None:
     A = signed_permutation(("-z", "+y", "+x"), {"x": 0, "y": 1, "z": 2}, "axis_map")
     # X_W = -Z_D, Y_W = +Y_D, Z_W = +X_D
