@@ -104,6 +104,11 @@ class MappingParams:
 _TWO_PI = 2.0 * np.pi
 
 
+def _wrapped(a: float) -> float:
+    """`wrap_angle` of one angle, on a plain float (Python's float % is numpy's np.mod: the same bits)."""
+    return (a + np.pi) % _TWO_PI - np.pi
+
+
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Wrap angles (rad) into [-pi, pi), in place, so a gimbal crossing +-pi gives a small increment."""
     a += np.pi
@@ -154,9 +159,7 @@ class OperatorMapper:
             for i, (src, k) in enumerate(self._gather_t):
                 self.dp_W[i] = d[src] * k
             r = self._g_ref
-            # wrapped into [-pi, pi) as `wrap_angle` does (Python's float % is numpy's np.mod)
-            d = ((g[0] - r[0] + np.pi) % _TWO_PI - np.pi, (g[1] - r[1] + np.pi) % _TWO_PI - np.pi,
-                 (g[2] - r[2] + np.pi) % _TWO_PI - np.pi)
+            d = (_wrapped(g[0] - r[0]), _wrapped(g[1] - r[1]), _wrapped(g[2] - r[2]))
             for i, (src, k) in enumerate(self._gather_r):
                 self.drot_W[i] = d[src] * k
         else:  # released, or just pressed: the reference resets, no jump

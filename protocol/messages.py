@@ -18,7 +18,7 @@ from typing import ClassVar, Union
 
 import msgspec
 
-from protocol.arrays import DTYPE_NAMES, Array, array_problem
+from protocol.arrays import DTYPE_NAMES, DTYPES, Array, array_problem
 
 #: Bumped when fields are appended; old bytes must still decode (see tests/protocol/fixtures).
 SCHEMA_VERSION = 3
@@ -320,9 +320,6 @@ def field_problem(msg: Message) -> str:
     return ""
 
 
-_ITEMSIZE = {"f8": 8, "i4": 4}
-
-
 def _check_source(type_: type[Message]) -> str:
     """Python source of ``arrays_ok`` for ``type_``: its ``ARRAYS`` spec unrolled into straight-line
     tests (see `arrays_ok`)."""
@@ -359,7 +356,7 @@ def _check_source(type_: type[Message]) -> str:
                 lines.append(f"{ind}if {dim} != {int(want)}: return False")
                 count.append(str(int(want)))
         if dtype != "list":
-            size = " * ".join([*count, str(_ITEMSIZE[dtype])])
+            size = " * ".join([*count, str(DTYPES[dtype].itemsize)])
             lines.append(f"{ind}d = v.data")
             lines.append(f"{ind}if type(d) is not memoryview or d.nbytes != {size}: return False")
     lines.append("    return True")
