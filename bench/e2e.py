@@ -8,13 +8,14 @@ reflects it leaving the gateway, through gateway → kinematics → [fmu] → ph
 (the ``trace_ns`` header field carries the packet's arrival stamp along the chain). The UDP bridge
 sends a force only in its reply to a state packet, and the gateway renders right before each
 reply (`HapticDevice.on_reply`), so the figure is taken at the reply that carries the force: it
-includes the wait for the next packet (≤ 1 ms at 1 kHz). (Before 2026-12-20's third stop it was
+includes the wait for the next packet (≤ 1 ms at 1 kHz; ``gateway_force_wait_ms`` is that wait,
+from the HapticForce's arrival to the reply). (Before 2026-12-20's third stop it was
 taken at the render thread's write, which that reply then carried ≤ 1 ms later.) Figures are read from the
 services' ``ServiceStatus`` at the end of the run; the latency percentiles cover the gateway's last
 ``--e2e-window`` samples (default 500: the steady state at the end of the run, not the start-up).
 
     .venv/bin/python bench/e2e.py [--duration 30] [--no-fmu] [--e2e-window 500] [--hops]
-                                  [--physics-priority auto|fifo|nice|none]
+                                  [--physics-priority auto|fifo|nice|none] [--device-option K=V]
 
 ``physics_sched`` says how the physics' stepping thread was scheduled (by default SCHED_FIFO where
 the process may, see ``services.physics.stepping_priority``).
@@ -176,6 +177,8 @@ def main() -> int:
     ap.add_argument("--no-fmu", action="store_true", help="without the drive-dynamics FMU")
     ap.add_argument("--physics-priority", choices=("auto", "fifo", "nice", "none"), default=None,
                     help="the physics' --priority (default: the service's own default)")
+    ap.add_argument("--device-option", action="append", default=[], metavar="KEY=VALUE",
+                    help="passed to the gateway's device (repeatable)")
     ap.add_argument("--hops", action="store_true",
                     help="also report the device sample's age at every topic of the chain (see above)")
     args = ap.parse_args()
@@ -184,7 +187,8 @@ def main() -> int:
     binary = build(out_dir=tmp / "client")
     port = free_udp_port()
     stack = (f'[services.gateway]\nargs = ["--udp-port", "{port}", '
-             f'"--e2e-window", "{args.e2e_window}"]\n')
+             f'"--e2e-window", "{args.e2e_window}"'
+             + "".join(f', "--device-option", "{o}"' for o in args.device_option) + ']\n')
     if args.physics_priority:
         stack += f'[services.physics]\nargs = ["--priority", "{args.physics_priority}"]\n'
     (tmp / "stack.toml").write_text(stack)
@@ -261,6 +265,8 @@ def main() -> int:
         # pose; forces: at the render), median / p99 over each service's last 4096 inputs
         "input_age_ms": {name: {k: st[f"input_age_{k}_ms"] for k in ("median", "p99")}
                          for name, st in statuses.items() if "input_age_median_ms" in st},
+        "gateway_force_wait_ms": {k: info.get(f"force_wait_{k}_ms") for k in ("median", "p99")},
+        "device_options": args.device_option,
         "service_status": statuses,
     }
     if args.hops:

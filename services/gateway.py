@@ -129,6 +129,8 @@ class GatewayService(Service):
         self._force_step, self._force_time = 0, 0.0   # step / sim time of the force being rendered
         self._trace_ns, self._trace_pending = 0, False  # newest device sample reflected in the force
         self.e2e = LatencyWindow(self.args.e2e_window)  # device sample in -> force reflecting it out
+        self.force_wait = LatencyWindow(self.args.e2e_window)  # its HapticForce in -> that force out
+        self._force_in_ns = 0
         self.subscribe("forces", "haptic_force", HapticForce, self.on_force, qos="realtime")
         if self.lockstep:
             self.subscribe("physics", "tick", StepTick, self.on_tick, qos="realtime")
@@ -159,6 +161,7 @@ class GatewayService(Service):
             self._force_step, self._force_time = msg.step, msg.sim_time
             if msg.trace_ns > self._trace_ns:
                 self._trace_ns, self._trace_pending = msg.trace_ns, True
+                self._force_in_ns = time.monotonic_ns()
         if self.render_loop is not None:  # render it now, not half a period later on average
             self.render_loop.wake()
 
@@ -205,7 +208,9 @@ class GatewayService(Service):
             step, sim_time = self._force_step, self._force_time
             if self._trace_pending:  # first write of a force that reflects a newer device sample
                 self._trace_pending = False
-                self.e2e.add((time.monotonic_ns() - self._trace_ns) * 1e-9)
+                now_ns = time.monotonic_ns()
+                self.e2e.add((now_ns - self._trace_ns) * 1e-9)
+                self.force_wait.add((now_ns - self._force_in_ns) * 1e-9)
         self._force_seq += 1
         seq = self._force_seq
         self.pub_force.put_lazy(lambda: RenderedForce(seq=seq, stamp_ns=time.monotonic_ns(), step=step,
@@ -301,12 +306,13 @@ class GatewayService(Service):
         return (count - last_count) / (now - last_t) if now > last_t else 0.0
 
     def _e2e_summary(self) -> dict[str, float]:
-        """End-to-end latency, device sample in -> first device write of a force reflecting it, ms."""
+        """End-to-end latency, device sample in -> first device write of a force reflecting it, and
+        the last part of it, the force's wait in the gateway (its HapticForce in -> that write), ms."""
         s = self.e2e.summary()
         if not s:
             return {}
         return {"e2e_latency_ms_median": s["latency_median_us"] * 1e-3, "e2e_latency_ms_p99": s["latency_p99_us"] * 1e-3,
-                "e2e_samples": float(self.e2e.count)}
+                "e2e_samples": float(self.e2e.count), **self.force_wait.summary("force_wait", "ms")}
 
 
 def build_device(args: argparse.Namespace, scene: Any, session: Any, cls: type[HapticDevice]) -> HapticDevice:

@@ -13,6 +13,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -405,3 +406,37 @@ def test_zenoh_device_process_drives_the_gateway(gateways) -> None:  # type: ign
             break
     assert got is not None, "no OperatorCommand from the remote device"
     assert got.dp_W.numpy() == pytest.approx([5e-5, 0, 0], abs=1e-15)  # 1 mm / 20 along +X_W
+
+
+def test_the_gateway_reports_how_long_a_force_waits_for_its_reply(gateways) -> None:  # type: ignore[no-untyped-def]
+    """`force_wait_*_ms` is the last part of the end-to-end figure: from the HapticForce's arrival
+    to the reply that carries it. Each force here names a device sample stamped 3 ms before it is
+    published, so every sample's end-to-end time exceeds its wait by at least 3 ms, and so do
+    the medians."""
+    import socket
+
+    from haptic_gateway.udp_protocol import format_state, parse_force
+    from protocol import ServiceStatus
+
+    port = free_udp_port()
+    gw = GatewayProc("--device", "openhaptics-udp", "--udp-port", str(port))
+    gateways.append(gw)
+    pub = gw.pub("forces", "haptic_force", HapticForce)
+    status = Subscriber(gw.session, keys.topic(gw.sim_id, "gateway", "status"), ServiceStatus)
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.settimeout(2.0)
+    try:
+        for seq in range(1, 41):
+            stamp = time.monotonic_ns()
+            client.sendto(format_state((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0, seq=seq), ("127.0.0.1", port))
+            parse_force(client.recv(256))
+            time.sleep(0.003)  # the stimulus: the force leaves the "forces service" >= 3 ms after its sample
+            pub.put(msgspec.structs.replace(force([0.0, 0.01 * seq, 0.0]), trace_ns=stamp))
+            time.sleep(0.002)
+        info = status.wait(lambda m: m.info.get("e2e_samples", 0.0) >= 30, timeout=10.0)
+    finally:
+        client.close()
+    assert info is not None, "no end-to-end samples in the gateway's status"
+    e2e, wait = info.info["e2e_latency_ms_median"], info.info["force_wait_median_ms"]
+    assert 0.0 <= wait and e2e >= wait + 3.0
+    assert info.info["force_wait_p99_ms"] >= wait
