@@ -161,6 +161,7 @@ def main(argv: list[str] | None = None) -> int:
         os.unlink(perf_map)
     shares: dict[str, float] = defaultdict(float)
     unnamed = other = 0.0
+    rest_top: list[tuple[str, float]] = []
     for line in report.splitlines():
         m = re.match(r"\s*([\d.]+)%\s+\[[.k]\]\s+(.*?)\s*$", line)
         if not m:
@@ -172,12 +173,15 @@ def main(argv: list[str] | None = None) -> int:
             shares[re.sub(r"^(cfunc|cpython)\.", "", name)] += pct
         else:
             other += pct
+            rest_top.append((name, pct))
     named = sum(shares.values())
     out = {"benchmark": "profile_kernels", "warm_steps": args.warm, "recorded_steps": args.steps,
            "wall_s_per_step_while_recording": wall / args.steps, "symbols": len(symbols),
            "samples_percent": {"named_kernels": named, "unnamed_code": unnamed, "rest": other},
            "share_of_named_kernels": {k: v / named for k, v in sorted(shares.items(), key=lambda kv: -kv[1])}
-           if named else {}}
+           if named else {},
+           # the largest of the rest (the interpreter, numba's dispatch, libm, the kernel), % of samples
+           "rest_top": dict(sorted(rest_top, key=lambda kv: -kv[1])[:20])}
     print(json.dumps(out, indent=1))
     return 0
 
