@@ -12,6 +12,11 @@ moved the catheter more than its wall planes allow) is handed back: `mesh_step` 
 state, the slots' forces and the previous velocities as it found them, and returns its code, and
 `Simulation` runs the Python chain from the start (one wasted solve in ~1 % of the steps).
 
+It runs without the GIL (``nogil``): while a step runs, the caller's other threads run Python (a
+service's Zenoh callbacks take their samples instead of waiting the step out). The arrays it is
+given must not be touched meanwhile; `Simulation` is not thread-safe, and the physics service
+steps, resets and reads its simulation from its stepping thread only.
+
 Kept apart from the other kernel modules so that editing it does not invalidate their cache.
 """
 from __future__ import annotations
@@ -40,7 +45,7 @@ def _handed_back(code):
                              none_1, none_1, none_i)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def mesh_step(s_p, s_R, s_v, s_w, st_p, st_R, st_v, st_w, sv_p, sv_R, sv_v, sv_w, g_p, g_R, g_v, g_w,
               v_prev, w_prev, vp0, wp0, lag_normal, lag0, p_target, R_target, dt, follow, smooth, dp0, shift,
               f_ext, f_user, gravity, mass, inertia, l0, Cg, Ck, gam0, kap0, alpha, beta,

@@ -59,3 +59,11 @@ def test_the_fused_step_ran_in_contact_and_handed_back_the_sub_stepped_steps(
     assert (substeps > 1).any(), "no step was sub-stepped: the hand-back was not exercised"
     assert not fused[substeps > 1].any()  # a sub-stepped step ran the Python chain
     assert fused.mean() > 0.9
+
+
+def test_the_fused_step_runs_without_the_gil() -> None:
+    """`mesh_step` is compiled ``nogil``: a service's other threads (its Zenoh callbacks, its
+    status) run while a step runs, instead of waiting out a step (tens of ms when sub-stepped)."""
+    from sim_core._kernels_fused import mesh_step
+
+    assert mesh_step.targetoptions.get("nogil") is True
