@@ -182,6 +182,8 @@ def main() -> int:
     ap.add_argument("--hops", action="store_true",
                     help="also report the device sample's age at every topic of the chain (see above)")
     args = ap.parse_args()
+    # stopped by a signal (SIGTERM, e.g. `pkill`), still stop the stack and the client (below)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     floor = machine_floor()
     tmp = Path(tempfile.mkdtemp(prefix="cathlab-e2e-"))
     binary = build(out_dir=tmp / "client")
@@ -212,7 +214,9 @@ def main() -> int:
         if args.hops:
             hops = {h: Subscriber(session, keys.topic(sim_id, *h.split("/")), keys.TOPIC_TYPES[h], keep=200_000)
                     for h in HOPS if not (args.no_fmu and h.startswith("fmu/"))}
-        client = subprocess.Popen([str(binary), "--port", str(port), "--rate", "1000"], stdout=subprocess.DEVNULL,
+        # --duration: a backstop, so that the client never outlives the run by long
+        client = subprocess.Popen([str(binary), "--port", str(port), "--rate", "1000",
+                                   "--duration", str(args.duration + 60)], stdout=subprocess.DEVNULL,
                                   stderr=subprocess.DEVNULL,
                                   env={**os.environ, "CATHLAB_MOCK_HD_TRAJECTORY": str(traj),
                                        "CATHLAB_MOCK_HD_FORCE_LOG": str(tmp / "forces.csv")})

@@ -47,6 +47,15 @@ class Publisher(Generic[M]):
         # `matching_status` on every put cost ~4 % of the gateway's samples in the stack). Its
         # callback may trail a new subscriber by a moment, so commands ("control") and lockstep
         # messages, which must not be lost, are always put.
+        #
+        # Behind a router (a client session, a peer joined to `cathlab router`) the matching
+        # status is not trusted: it travels through the router and was seen to stay "no
+        # subscriber" for a subscriber that had long been there, so every sample would be lost.
+        # There every put is sent; whether a router is among the session's links is looked at
+        # again at most once a second while samples go unmatched.
+        self._session = session
+        self._router_checked = -1.0
+        self._behind_router = False
         self._matching = True
         self._match_listener = None
         if qos != "control" and not lockstep:
@@ -76,7 +85,7 @@ class Publisher(Generic[M]):
             # nobody subscribed: skip the put, which on a session with peers still costs tens of
             # microseconds (the physics' BaseWrench and StepTick in a plain realtime stack: ~5 %
             # of its loop)
-            if not self._matching:
+            if not self._matching and self._may_skip():
                 self.unmatched += 1
                 return msg
             self._send(data)
@@ -88,10 +97,21 @@ class Publisher(Generic[M]):
         subscriber known for a stream key (see `put`) the message is counted in ``unmatched`` and
         not built (a 1 kHz service's message nobody reads cost 20-30 us a tick in the stack).
         Returns the message as sent, or None when it was not built."""
-        if not self._matching:
+        if not self._matching and self._may_skip():
             self.unmatched += 1
             return None
         return self.put(build())
+
+    def _may_skip(self) -> bool:
+        """An unmatched sample may be skipped: the session has no router among its links."""
+        now = time.monotonic()
+        if now - self._router_checked >= 1.0:
+            self._router_checked = now
+            try:
+                self._behind_router = bool(list(self._session.info.routers_zid()))
+            except Exception:  # noqa: BLE001  # a closing session: keep the last answer
+                pass
+        return not self._behind_router
 
     def _on_matching(self, status: zenoh.MatchingStatus) -> None:
         self._matching = bool(status.matching)

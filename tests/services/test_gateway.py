@@ -329,8 +329,16 @@ def test_the_udp_bridge_renders_each_reply_when_it_leaves(gateways) -> None:  # 
     ramp_rendered = [tuple(m.force_D.numpy()) for m in rendered.drain() if 1e-9 < np.linalg.norm(m.force_D.numpy())
                      < full - 1e-6]
     ramp_replies = [f for (_, f), m in zip(after, mag) if 1e-9 < m < full - 1e-6]
-    assert ramp_replies and len(ramp_rendered) == len(ramp_replies)
-    np.testing.assert_allclose(ramp_rendered, ramp_replies, atol=1e-6)
+    # RenderedForce is a realtime stream (dropped under congestion): each one that arrives is the
+    # force of a reply, in the replies' order, and few go missing. (A render thread of its own
+    # would evaluate the ramp at other moments than the replies: its forces would match none.)
+    assert len(ramp_replies) >= 3 and len(ramp_rendered) >= len(ramp_replies) - 2, (ramp_rendered, ramp_replies)
+    j = 0
+    for f in ramp_rendered:
+        while j < len(ramp_replies) and not np.allclose(f, ramp_replies[j], rtol=0.0, atol=1e-6):
+            j += 1
+        assert j < len(ramp_replies), f"rendered {f} is no reply's force (in order): {ramp_replies}"
+        j += 1
     t = (np.array([t for t, _ in after]) - t_last) * 1e-9
     zero = np.flatnonzero(mag == 0.0)
     assert len(zero) and t[zero[0]] <= 0.080 + 0.050  # zero 80 ms after the last force (+ transport)

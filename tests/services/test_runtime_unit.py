@@ -213,6 +213,28 @@ def test_a_lazy_put_builds_its_message_only_when_a_subscriber_is_there(hub, endp
     control.close()
 
 
+def test_behind_a_router_every_put_is_sent(sim_id):
+    """A session linked to a router (a client, a peer joined to `cathlab router`) does not trust
+    Zenoh's matching status, which travels through the router: an unmatched stream sample is put
+    anyway (in a full test run the status once stayed "no subscriber" and a ping-pong lost every
+    sample), while a plain peer session skips it."""
+    endpoint = free_endpoint()
+    router = open_session(listen=[endpoint], mode="router")
+    try:
+        for mode in ("client", "peer"):
+            s = open_session(connect=[endpoint], mode=mode)
+            try:
+                pub = Publisher(s, keys.topic(sim_id, "t", f"behind_{mode}"), StepTick, qos="realtime")
+                pub.put(StepTick(step=1))
+                assert pub.put_lazy(lambda: StepTick(step=2)) is not None
+                assert (pub.count, pub.unmatched) == (2, 0), mode
+                pub.close()
+            finally:
+                s.close()
+    finally:
+        router.close()
+
+
 def test_commands_and_lockstep_messages_are_put_even_with_no_subscriber_known(session, sim_id):
     key = keys.topic(sim_id, "t", "control")
     for pub in (Publisher(session, key, SimControl, qos="control"),
