@@ -324,8 +324,10 @@ def test_the_udp_bridge_renders_each_reply_when_it_leaves(gateways) -> None:  # 
     # every reply is a render: the forces of the ramp, as the RenderedForce stream carries them
     # (rounded as the wire's text has them), are those of the replies, one for one
     full = np.linalg.norm([0.2, 0.0, -0.5])
-    wait_until(lambda: rendered.latest is not None and rendered.latest.stamp_ns > after[-1][0] - 5_000_000, 5.0,
-               "the last renders")
+    # the ramp's renders are in once a zero render after the last force has arrived (the stream
+    # keeps its order; ~200 zero renders follow the ramp, so a few dropped ones cannot stall this)
+    wait_until(lambda: rendered.latest is not None and rendered.latest.stamp_ns > t_last
+               and not np.any(rendered.latest.force_D.numpy()), 5.0, "a zero render after the ramp")
     ramp_rendered = [tuple(m.force_D.numpy()) for m in rendered.drain() if 1e-9 < np.linalg.norm(m.force_D.numpy())
                      < full - 1e-6]
     ramp_replies = [f for (_, f), m in zip(after, mag) if 1e-9 < m < full - 1e-6]
