@@ -10,11 +10,16 @@ sends a force only in its reply to a state packet, and the gateway renders right
 reply (`HapticDevice.on_reply`), so the figure is taken at the reply that carries the force: it
 includes the wait for the next packet (≤ 1 ms at 1 kHz; ``gateway_force_wait_ms`` is that wait,
 from the HapticForce's arrival to the reply). (Before 2026-12-20's third stop it was
-taken at the render thread's write, which that reply then carried ≤ 1 ms later.) Figures are read from the
-services' ``ServiceStatus`` at the end of the run; the latency percentiles cover the gateway's last
-``--e2e-window`` samples (default 500: the steady state at the end of the run, not the start-up).
+taken at the render thread's write, which that reply then carried ≤ 1 ms later.)
 
-    .venv/bin/python bench/e2e.py [--duration 30] [--no-fmu] [--e2e-window 500] [--hops]
+``e2e_latency_ms_median`` / ``_p99`` (and ``e2e_run``: p99.9, max, the share above 5 ms) cover
+every sample of the measured ``--duration`` — the gateway writes each one to its ``--e2e-log``
+CSV, which is kept as ``e2e_log`` when ``--keep-log DIR`` is given. (Until 2026-12-24 they covered only the gateway's last
+``--e2e-window`` samples at the end of the run, default 500, i.e. its last half second; that
+window's figures are still given as ``e2e_last_window``.) The other figures are read from the
+services' ``ServiceStatus`` at the end of the run.
+
+    .venv/bin/python bench/e2e.py [--duration 30] [--no-fmu] [--e2e-window 500] [--hops] [--keep-log DIR]
                                   [--physics-priority auto|fifo|nice|none] [--device-option K=V]
 
 ``physics_sched`` says how the physics' stepping thread was scheduled (by default SCHED_FIFO where
@@ -47,6 +52,7 @@ import signal
 import socket
 import subprocess
 import sys
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -58,6 +64,7 @@ from haptic_gateway.build_client import build  # noqa: E402
 import numpy as np  # noqa: E402
 
 from protocol import ServiceStatus, keys  # noqa: E402
+from services.gateway import read_e2e_log  # noqa: E402
 from services.runtime import Subscriber, open_session  # noqa: E402
 
 
@@ -168,6 +175,23 @@ def machine_floor(seconds: float = 3.0) -> dict[str, float]:
             "busy_loop_largest_gap_ms": float(max(gaps, default=0.0) * 1e3)}
 
 
+def run_figures(log: Path, t0: float, t_end: float) -> dict:
+    """The gateway's per-sample CSV -> figures over the samples written in [t0, t_end] (monotonic s)."""
+    rows = read_e2e_log(log)
+    rows = rows[(rows[:, 0] >= t0) & (rows[:, 0] <= t_end)]
+    if not len(rows):
+        raise SystemExit(f"bench/e2e.py: no end-to-end sample in the measured window ({log})")
+    e2e, wait = rows[:, 1], rows[:, 2]
+    return {"samples": int(len(rows)), "median_ms": float(np.median(e2e)), "p99_ms": float(np.percentile(e2e, 99)),
+            "p999_ms": float(np.percentile(e2e, 99.9)), "max_ms": float(e2e.max()),
+            "over_5ms_fraction": float(np.mean(e2e > 5.0)),
+            # p99 of each whole second: how evenly the tail is spread over the run
+            "p99_per_second_ms": [round(float(np.percentile(e2e[(rows[:, 0] >= a) & (rows[:, 0] < a + 1.0)], 99)), 3)
+                                  for a in np.arange(t0, t_end - 0.999, 1.0)
+                                  if np.any((rows[:, 0] >= a) & (rows[:, 0] < a + 1.0))],
+            "force_wait_ms": {"median": float(np.median(wait)), "p99": float(np.percentile(wait, 99))}}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=30.0, help="measured seconds (default 30)")
@@ -181,6 +205,8 @@ def main() -> int:
                     help="passed to the gateway's device (repeatable)")
     ap.add_argument("--hops", action="store_true",
                     help="also report the device sample's age at every topic of the chain (see above)")
+    ap.add_argument("--keep-log", metavar="DIR", type=Path,
+                    help="copy the gateway's per-sample end-to-end CSV (t_s, e2e_ms, force_wait_ms) here")
     args = ap.parse_args()
     # stopped by a signal (SIGTERM, e.g. `pkill`), still stop the stack and the client (below)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
@@ -189,7 +215,7 @@ def main() -> int:
     binary = build(out_dir=tmp / "client")
     port = free_udp_port()
     stack = (f'[services.gateway]\nargs = ["--udp-port", "{port}", '
-             f'"--e2e-window", "{args.e2e_window}"'
+             f'"--e2e-window", "{args.e2e_window}", "--e2e-log", "{tmp / "e2e.csv"}"'
              + "".join(f', "--device-option", "{o}"' for o in args.device_option) + ']\n')
     if args.physics_priority:
         stack += f'[services.physics]\nargs = ["--priority", "{args.physics_priority}"]\n'
@@ -230,6 +256,11 @@ def main() -> int:
         t_end = t0 + args.duration
         while time.monotonic() < t_end:
             time.sleep(0.2)
+            if sys.stderr.isatty():
+                print(f"\re2e: measuring, {time.monotonic() - t0:4.0f} / {args.duration:g} s", end="",
+                      file=sys.stderr, flush=True)
+        if sys.stderr.isatty():
+            print(file=sys.stderr)
         shares = cpu_shares(cpu0, cpu_by_process(pids), time.monotonic() - t0)
         physics = [m for m in subs["physics"].drain() if m.state == "running"]
         gateway = subs["gateway"].latest
@@ -245,14 +276,20 @@ def main() -> int:
         up.send_signal(signal.SIGINT)
         up.wait(timeout=60)
     info = gateway.info if gateway is not None else {}
+    run = run_figures(tmp / "e2e.csv", t0, t_end)
+    if args.keep_log is not None:
+        args.keep_log.mkdir(parents=True, exist_ok=True)
+        shutil.copy(tmp / "e2e.csv", args.keep_log / "e2e.csv")
     rtf = sorted(m.info.get("real_time_factor", 0.0) for m in physics)
     step_ms = sorted(m.info.get("step_ms_median", 0.0) for m in physics)
     result = {
         "benchmark": "e2e", "duration_s": args.duration, "fmu": not args.no_fmu,
         "physics_priority": args.physics_priority or "default", "device_packets_hz": 1000,
-        "e2e_latency_ms_median": info.get("e2e_latency_ms_median"),
-        "e2e_latency_ms_p99": info.get("e2e_latency_ms_p99"),
-        "e2e_samples": info.get("e2e_samples"), "e2e_window_samples": args.e2e_window,
+        "e2e_latency_ms_median": run["median_ms"], "e2e_latency_ms_p99": run["p99_ms"],
+        "e2e_run": run,
+        "e2e_last_window": {"samples": args.e2e_window, "median_ms": info.get("e2e_latency_ms_median"),
+                            "p99_ms": info.get("e2e_latency_ms_p99")},
+        "e2e_samples": info.get("e2e_samples"),
         "udp_in_to_operator_command_us_median": info.get("latency_median_us"),
         "physics_real_time_factor_median": rtf[len(rtf) // 2] if rtf else None,
         "physics_step_ms_median": step_ms[len(step_ms) // 2] if step_ms else None,
@@ -269,7 +306,7 @@ def main() -> int:
         # pose; forces: at the render), median / p99 over each service's last 4096 inputs
         "input_age_ms": {name: {k: st[f"input_age_{k}_ms"] for k in ("median", "p99")}
                          for name, st in statuses.items() if "input_age_median_ms" in st},
-        "gateway_force_wait_ms": {k: info.get(f"force_wait_{k}_ms") for k in ("median", "p99")},
+        "gateway_force_wait_ms": run["force_wait_ms"],
         "device_options": args.device_option,
         "service_status": statuses,
     }

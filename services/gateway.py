@@ -54,6 +54,7 @@ from services.runtime import (
 
 SWITCH_INTERVAL_S = 2e-4       # GIL hand-over: a packet thread never waits the default 5 ms
 LATENCY_WINDOW = 4096          # packet-in -> OperatorCommand published, last N samples
+E2E_LOG_SAMPLES = 600_000      # --e2e-log keeps the newest 10 minutes of samples at 1 kHz
 WATCHED_SERVICES = ("physics", "forces")
 
 
@@ -131,6 +132,7 @@ class GatewayService(Service):
         self.e2e = LatencyWindow(self.args.e2e_window)  # device sample in -> force reflecting it out
         self.force_wait = LatencyWindow(self.args.e2e_window)  # its HapticForce in -> that force out
         self._force_in_ns = 0
+        self.e2e_log = E2ELog(Path(self.args.e2e_log)) if self.args.e2e_log else None
         self.subscribe("forces", "haptic_force", HapticForce, self.on_force, qos="realtime")
         if self.lockstep:
             self.subscribe("physics", "tick", StepTick, self.on_tick, qos="realtime")
@@ -211,6 +213,8 @@ class GatewayService(Service):
                 now_ns = time.monotonic_ns()
                 self.e2e.add((now_ns - self._trace_ns) * 1e-9)
                 self.force_wait.add((now_ns - self._force_in_ns) * 1e-9)
+                if self.e2e_log is not None:
+                    self.e2e_log.add(now_ns, now_ns - self._trace_ns, now_ns - self._force_in_ns)
         self._force_seq += 1
         seq = self._force_seq
         self.pub_force.put_lazy(lambda: RenderedForce(seq=seq, stamp_ns=time.monotonic_ns(), step=step,
@@ -277,7 +281,11 @@ class GatewayService(Service):
             self._read_events()
 
     def teardown(self) -> None:
-        """Close the device (it renders zero) and the rendered-force publisher."""
+        """Close the device (it renders zero) and the rendered-force publisher; write the
+        ``--e2e-log``."""
+        if getattr(self, "e2e_log", None) is not None:
+            self.e2e_log.write()
+            self.log.info("gateway: %d end-to-end samples written to %s", self.e2e_log.kept, self.e2e_log.path)
         if getattr(self, "pub_force", None) is not None:
             self.pub_force.close()
             self.pub_force = None  # type: ignore[assignment]
@@ -313,6 +321,46 @@ class GatewayService(Service):
             return {}
         return {"e2e_latency_ms_median": s["latency_median_us"] * 1e-3, "e2e_latency_ms_p99": s["latency_p99_us"] * 1e-3,
                 "e2e_samples": float(self.e2e.count), **self.force_wait.summary("force_wait", "ms")}
+
+
+class E2ELog:
+    """Every end-to-end sample of the run (``--e2e-log``), written as CSV at the end: ``t_s``
+    (CLOCK_MONOTONIC at the device write), ``e2e_ms`` (device sample in -> that write) and
+    ``force_wait_ms`` (its HapticForce in -> that write). The newest `E2E_LOG_SAMPLES` are kept,
+    in preallocated arrays (no allocation on the force path)."""
+
+    def __init__(self, path: Path, n: int = E2E_LOG_SAMPLES) -> None:
+        self.path = path
+        self._rows = np.zeros((n, 3), dtype=np.int64)
+        self.count = 0
+
+    @property
+    def kept(self) -> int:
+        return min(self.count, len(self._rows))
+
+    def add(self, t_ns: int, e2e_ns: int, wait_ns: int) -> None:
+        row = self._rows[self.count % len(self._rows)]
+        row[0], row[1], row[2] = t_ns, e2e_ns, wait_ns
+        self.count += 1
+
+    def rows(self) -> np.ndarray:
+        """(kept, 3) int64 ns, oldest first."""
+        n = len(self._rows)
+        if self.count <= n:
+            return self._rows[: self.count]
+        k = self.count % n
+        return np.concatenate([self._rows[k:], self._rows[:k]])
+
+    def write(self) -> None:
+        r = self.rows()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        np.savetxt(self.path, np.column_stack([r[:, 0] * 1e-9, r[:, 1] * 1e-6, r[:, 2] * 1e-6]),
+                   fmt=("%.6f", "%.4f", "%.4f"), delimiter=",", header="t_s,e2e_ms,force_wait_ms", comments="")
+
+
+def read_e2e_log(path: Path) -> np.ndarray:
+    """An ``--e2e-log`` CSV -> (n, 3) float array: t_s, e2e_ms, force_wait_ms."""
+    return np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
 
 
 def build_device(args: argparse.Namespace, scene: Any, session: Any, cls: type[HapticDevice]) -> HapticDevice:
@@ -402,6 +450,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--debounce-s", type=float, default=0.02, metavar="S", help="button debounce (default 0.02)")
     p.add_argument("--e2e-window", type=int, default=LATENCY_WINDOW, metavar="N",
                    help=f"end-to-end latency figures over the last N samples (default {LATENCY_WINDOW})")
+    p.add_argument("--e2e-log", metavar="FILE.csv",
+                   help="at the end, write every end-to-end sample (t_s, e2e_ms, force_wait_ms; the newest "
+                        f"{E2E_LOG_SAMPLES} are kept) to this CSV")
     return p
 
 

@@ -28,6 +28,7 @@ from protocol import (
     keys,
     to_array,
 )
+from services.gateway import E2ELog, read_e2e_log
 from services.runtime import (
     LivelinessWatcher,
     Publisher,
@@ -418,18 +419,20 @@ def test_zenoh_device_process_drives_the_gateway(gateways) -> None:  # type: ign
     assert got.dp_W.numpy() == pytest.approx([5e-5, 0, 0], abs=1e-15)  # 1 mm / 20 along +X_W
 
 
-def test_the_gateway_reports_how_long_a_force_waits_for_its_reply(gateways) -> None:  # type: ignore[no-untyped-def]
+def test_the_gateway_reports_how_long_a_force_waits_for_its_reply(gateways, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     """`force_wait_*_ms` is the last part of the end-to-end figure: from the HapticForce's arrival
     to the reply that carries it. Each force here names a device sample stamped 3 ms before it is
     published, so every sample's end-to-end time exceeds its wait by at least 3 ms, and so do
-    the medians."""
+    the medians. ``--e2e-log`` writes every sample at the end, the same ones the status counts."""
     import socket
 
     from haptic_gateway.udp_protocol import format_state, parse_force
     from protocol import ServiceStatus
 
     port = free_udp_port()
-    gw = GatewayProc("--device", "openhaptics-udp", "--udp-port", str(port))
+    log = tmp_path / "run" / "e2e.csv"
+    t_start = time.monotonic()
+    gw = GatewayProc("--device", "openhaptics-udp", "--udp-port", str(port), "--e2e-log", str(log))
     gateways.append(gw)
     pub = gw.pub("forces", "haptic_force", HapticForce)
     status = Subscriber(gw.session, keys.topic(gw.sim_id, "gateway", "status"), ServiceStatus)
@@ -450,3 +453,18 @@ def test_the_gateway_reports_how_long_a_force_waits_for_its_reply(gateways) -> N
     e2e, wait = info.info["e2e_latency_ms_median"], info.info["force_wait_median_ms"]
     assert 0.0 <= wait and e2e >= wait + 3.0
     assert info.info["force_wait_p99_ms"] >= wait
+    counted = info.info["e2e_samples"]
+    code, err = gw.stop()
+    assert code == 0, err
+    rows = read_e2e_log(log)
+    assert len(rows) >= counted >= 30  # every sample counted by the last status is in the log
+    assert np.all(rows[:, 1] >= rows[:, 2] + 3.0) and np.all(rows[:, 2] >= 0.0)
+    assert np.all(np.diff(rows[:, 0]) > 0) and t_start < rows[0, 0] and rows[-1, 0] < time.monotonic()
+
+
+def test_the_e2e_log_keeps_the_newest_samples_in_order() -> None:
+    log = E2ELog(Path("unused.csv"), n=4)
+    for i in range(1, 7):
+        log.add(i * 1_000_000_000, i * 1_000_000, i * 100_000)
+    assert log.kept == 4 and log.count == 6
+    assert log.rows()[:, 0].tolist() == [3e9, 4e9, 5e9, 6e9]
