@@ -64,6 +64,7 @@ from haptic_gateway.build_client import build  # noqa: E402
 import numpy as np  # noqa: E402
 
 from protocol import ServiceStatus, keys  # noqa: E402
+from services.demo import RETURN_S, STROKE_MM, STROKE_S  # noqa: E402
 from services.gateway import read_e2e_log  # noqa: E402
 from services.runtime import Subscriber, open_session  # noqa: E402
 
@@ -81,6 +82,30 @@ def wait_for(path: Path, text: str, proc: subprocess.Popen, timeout: float) -> N
             raise SystemExit(f"bench e2e: the stack did not come up:\n{path.read_text(errors='replace')[-2000:]}")
         time.sleep(0.1)
 
+
+def ratchet_trajectory(fast_until_s: float = 2.6, slow_stroke_s: float = 6.0, end_s: float = 1000.0) -> str:
+    """The `contact` stylus: the demo's ratchet (`services.demo`: clutch held over a 120 mm
+    stroke along -Z_D, released for the return; the stylus stays in its workspace, |z| <= 60 mm)
+    with 0.15 s strokes (the gripper at ~33 mm/s: ~85 mm in), then 6 s strokes (1 mm/s)."""
+    half = STROKE_MM / 2
+    rows, t = ["t,x_mm,y_mm,z_mm,j4,j5,j6,buttons", f"0.0,0,0,{half:.3f},0,0,0,0"], 0.05
+    while t < end_s:
+        stroke_s = STROKE_S if t < fast_until_s else slow_stroke_s
+        rows += [f"{t:.4f},0,0,{half:.3f},0,0,0,1", f"{t + stroke_s:.4f},0,0,{-half:.3f},0,0,0,1",
+                 f"{t + stroke_s + 1e-3:.4f},0,0,{-half:.3f},0,0,0,0",
+                 f"{t + stroke_s + RETURN_S:.4f},0,0,{half:.3f},0,0,0,0"]
+        t += stroke_s + RETURN_S + 2e-3
+    return "\n".join(rows) + "\n"
+
+
+#: the stylus trajectories (the mock HD library's CSV: t s, position mm, gimbal, buttons). At the
+#: translation scale 1/20, -20 mm/s of stylus along -Z_D advance the gripper 1 mm/s. `free`:
+#: clutch held, 1 mm/s from the inlet. `contact`: the ratchet above brings the tip into curved's
+#: second bend within the 3 s of settling before the measured window, then goes on at 1 mm/s.
+SCENARIOS = {
+    "free": lambda: "t,x_mm,y_mm,z_mm,j4,j5,j6,buttons\n0,0,0,0,0,0,0,1\n1000,0,0,-20000,0,0,0,1\n",
+    "contact": ratchet_trajectory,
+}
 
 #: the chain a device sample travels, in order (service/topic)
 HOPS = ("gateway/operator_command", "kinematics/joint_command", "fmu/joint_state", "kinematics/gripper_pose",
@@ -205,6 +230,10 @@ def main() -> int:
                     help="passed to the gateway's device (repeatable)")
     ap.add_argument("--hops", action="store_true",
                     help="also report the device sample's age at every topic of the chain (see above)")
+    ap.add_argument("--scenario", choices=tuple(SCENARIOS), default="free",
+                    help="free (default): the gripper advances 1 mm/s from the inlet, the catheter moves "
+                         "freely; contact: the stylus ratchets it ~85 mm into curved first, into its "
+                         "second bend, then 1 mm/s, so the run is measured in contact")
     ap.add_argument("--keep-log", metavar="DIR", type=Path,
                     help="copy the gateway's per-sample end-to-end CSV (t_s, e2e_ms, force_wait_ms) here")
     args = ap.parse_args()
@@ -229,7 +258,7 @@ def main() -> int:
     err = tmp / "up.stderr"
     up = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=open(err, "wb"), start_new_session=True)
     traj = tmp / "hd.csv"
-    traj.write_text("t,x_mm,y_mm,z_mm,j4,j5,j6,buttons\n0,0,0,0,0,0,0,1\n1000,0,0,-20000,0,0,0,1\n")
+    traj.write_text(SCENARIOS[args.scenario]())
     client = None
     try:
         wait_for(err, "all services alive", up, 300)
@@ -282,6 +311,7 @@ def main() -> int:
         shutil.copy(tmp / "e2e.csv", args.keep_log / "e2e.csv")
     rtf = sorted(m.info.get("real_time_factor", 0.0) for m in physics)
     step_ms = sorted(m.info.get("step_ms_median", 0.0) for m in physics)
+    contacts = [m.info.get("contacts", 0.0) for m in physics]  # at each status, once a second
     result = {
         "benchmark": "e2e", "duration_s": args.duration, "fmu": not args.no_fmu,
         "physics_priority": args.physics_priority or "default", "device_packets_hz": 1000,
@@ -293,6 +323,11 @@ def main() -> int:
         "udp_in_to_operator_command_us_median": info.get("latency_median_us"),
         "physics_real_time_factor_median": rtf[len(rtf) // 2] if rtf else None,
         "physics_step_ms_median": step_ms[len(step_ms) // 2] if step_ms else None,
+        "physics_step_ms_p99_max": max((m.info.get("step_ms_p99", 0.0) for m in physics), default=None),
+        "scenario": args.scenario,
+        "physics_contacts": {"median": float(np.median(contacts)) if contacts else None,
+                             "max": max(contacts, default=None)},
+        "max_haptic_force_N": statuses.get("forces", {}).get("max_haptic_force_N"),
         # the stepping thread's scheduling as the physics reports it (services.physics.stepping_priority)
         "physics_sched": ("fifo:%d" % physics[-1].info["sched_fifo_priority"]
                           if physics and physics[-1].info.get("sched_fifo_priority") else
