@@ -9,7 +9,9 @@ Publishes:
     ``physics/tick`` (StepTick) every step, in that order;
     ``physics/status`` (ServiceStatus) with ``info``: step_rate_hz, real_time_factor,
     contacts, step_ms_median, sim_time, sched_fifo_priority / nice (the stepping thread's
-    scheduling in realtime, see `stepping_priority`).
+    scheduling in realtime, see `stepping_priority`); in realtime input_age_*_ms (the device
+    sample's age when a step starts on its pose) and pose_wait_*_ms (that pose's arrival -> the
+    step's start).
 
 Clocks: ``realtime`` free-runs against the wall clock on the latest gripper pose (a slow step
 is not made up for: the real-time factor reports it); a pose's arrival may start the next step
@@ -108,6 +110,8 @@ class PhysicsService(Service):
         self._rtf = 0.0
         self._rate_mark = (time.perf_counter(), 0)
         self._pose_age = LatencyWindow()  # realtime: device sample's age when a step starts on its pose
+        self._pose_wait = LatencyWindow()  # realtime: a pose's arrival -> the start of the step on it
+        self._pose_arrival_ns = 0
 
     # -- declaration ---------------------------------------------------------------
     def setup(self) -> None:
@@ -125,7 +129,7 @@ class PhysicsService(Service):
         poses = self.subscribe("kinematics", "gripper_pose", GripperPose, self._on_pose, qos="realtime",
                                polled=self.clock == "realtime")
         if self.clock == "realtime":  # a pose's arrival ends the wait for the next step (EARLY_STEP)
-            self.on_arrival(poses, self._wake.set)
+            self.on_arrival(poses, self._on_pose_arrival)
         self.subscribe("viewer", "control", SimControl, self._on_control)
         self._state_every = max(1, round(1.0 / (self.state_rate_hz * self.dt)))
 
@@ -143,6 +147,11 @@ class PhysicsService(Service):
         self.log.info("physics kernels ready in %.2f s (%d loaded from numba's cache)", time.perf_counter() - t0, loaded)
 
     # -- inputs (Zenoh threads) --------------------------------------------------------
+    def _on_pose_arrival(self) -> None:
+        """(Zenoh thread) A pose arrived: note when, and end the stepping thread's wait."""
+        self._pose_arrival_ns = time.monotonic_ns()
+        self._wake.set()
+
     def _on_pose(self, msg: GripperPose) -> None:
         with self._lock:
             self._pose = msg
@@ -333,7 +342,9 @@ class PhysicsService(Service):
             with self._lock:
                 self._pose_new = False
             if new and pose is not None:  # how old the device sample behind this pose is now
-                self._pose_age.add_age(pose.trace_ns)
+                if pose.trace_ns:  # (both figures over the same steps)
+                    self._pose_age.add_age(pose.trace_ns)
+                    self._pose_wait.add_age(self._pose_arrival_ns)
             self._step_once(pose)
             window.append((time.perf_counter(), float(self.sim.time)))
             if len(window) > 10:
@@ -377,6 +388,7 @@ class PhysicsService(Service):
             "nice": float(sched_value) if sched == "nice" else 0.0,
             "contacts": float(getattr(self, "_last_contacts", 0)),
             **self._pose_age.summary("input_age", "ms"),
+            **self._pose_wait.summary("pose_wait", "ms"),
             "sim_time": float(self.sim.time) if hasattr(self, "sim") else 0.0,
             "step": float(self.sim.step_index) if hasattr(self, "sim") else 0.0,
         }

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from protocol import GripperPose, RenderedForce, keys
+from protocol import GripperPose, RenderedForce, ServiceStatus, keys
 from services.runtime import Subscriber, open_session
 from tests.stack.harness import StackRun, trajectory_csv, wait_until
 
@@ -75,6 +75,7 @@ def test_real_c_client_drives_the_stack(tmp_path: Path) -> None:
         run.wait_started()
         session = open_session(connect=[run.endpoint()])
         poses = Subscriber(session, keys.topic(run.sim_id, "kinematics", "gripper_pose"), GripperPose, keep=100000)
+        physics = Subscriber(session, keys.status(run.sim_id, "physics"), ServiceStatus)
         first = poses.wait(timeout=10)
         assert first is not None
         x0 = first.p_W.numpy()[0]
@@ -91,6 +92,11 @@ def test_real_c_client_drives_the_stack(tmp_path: Path) -> None:
             return np.array(rows).reshape(-1, 4)
         wait_until(lambda: len(r := rendered()) > 100 and np.abs(r[-1, 1:]).max() > 1e-4, 10,
                    "the mock HD device to render the simulation's force")
+        # where the physics' input latency goes: the device sample behind a step's pose is older
+        # than that pose's arrival at the physics, step by step, so in the medians too
+        status = physics.wait(lambda m: "pose_wait_median_ms" in m.info, timeout=10)
+        assert status is not None, "no pose_wait figures in the physics' status"
+        assert 0.0 <= status.info["pose_wait_median_ms"] <= status.info["input_age_median_ms"]
         session.close()
     finally:
         if client is not None:
