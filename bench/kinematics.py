@@ -1,4 +1,4 @@
-"""Benchmark: warm-started IK for a 1 mm / 1 deg gripper increment, FK, and cold IK.
+"""Benchmark: warm-started IK for a 1 mm / 1 deg gripper increment, the stack's insertion ticks, FK, and cold IK.
 
 Prints one JSON object to stdout. Usage: ``python bench/kinematics.py [--robot full|drive|PATH]
 [--n N]``. Times are wall-clock per call (time.perf_counter_ns) in microseconds.
@@ -39,6 +39,22 @@ def increment_targets(robot: CatheterRobot, n: int, rng: np.random.Generator) ->
     return pairs
 
 
+def insertion_ticks(robot: CatheterRobot, n: int) -> np.ndarray:
+    """The stack's common tick: the gripper pushed 1 um along its insertion axis per 1 ms tick
+    (1 mm/s), each IK warm-started from the last (us per call). For the full robot this takes
+    the drive's one-joint path (`CatheterRobot._drive_move`)."""
+    q = robot.home_q()
+    q[robot.joint_index("insertion")] = 0.5 * (robot.lower + robot.upper)[robot.joint_index("insertion")]
+    X = robot.fk(q)
+    out = np.empty(n)
+    for i in range(n):
+        X = pin.SE3(X.rotation, X.translation + X.rotation[:, 0] * 1e-6)
+        t0 = time.perf_counter_ns()
+        q = robot.ik(X, q, dt=1e-3).q
+        out[i] = (time.perf_counter_ns() - t0) / 1e3
+    return out
+
+
 def time_calls(fn, args: list) -> np.ndarray:
     out = np.empty(len(args))
     for i, a in enumerate(args):
@@ -66,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     warm = time_calls(robot.ik, pairs)
     results = [robot.ik(t, q) for t, q in pairs]
     warm_dt = time_calls(lambda t, q: robot.ik(t, q, dt=1e-3), pairs)
+    insertion = insertion_ticks(robot, args.n)
     qs = [(rng.uniform(robot.lower, robot.upper),) for _ in range(args.n)]
     fk = time_calls(robot.fk, qs)
     cold_targets = [(robot.fk(q), robot.home_q()) for (q,) in qs[:300]]
@@ -77,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
                              "converged_fraction": float(np.mean([r.converged for r in results])),
                              "iterations_median": float(np.median([r.iterations for r in results]))},
         "ik_warm_1mm_1deg_velocity_box_1kHz": summary(warm_dt),
+        "ik_insertion_1um_ticks_1kHz": summary(insertion),
         "fk": summary(fk),
         "ik_cold_from_home_restarts30": summary(cold),
         "ik_cold_from_home_converged_fraction": {"restarts_0": cold_ok[0], "restarts_30": cold_ok[30]},

@@ -108,15 +108,19 @@ class DLSSolver:
         return X_err, pin.log6(X_err).vector
 
     def solve(self, target: pin.SE3, q0: np.ndarray, lb: np.ndarray, ub: np.ndarray,
-              params: IKParams | None = None) -> tuple[np.ndarray, int, pin.SE3]:
+              params: IKParams | None = None, first: tuple[pin.SE3, np.ndarray] | None = None
+              ) -> tuple[np.ndarray, int, pin.SE3]:
         """Iterate from q0 (clipped into [lb, ub]).
+
+        ``first``: `error` (q0, target) as the caller just computed it, q0 within [lb, ub] and
+        ``data`` still holding q0's Jacobians; it is then not computed again.
 
         Returns:
             (best q, iterations, X_err = X_W_gripper(q)^-1 X_W_target).
         """
         p = params or self.params
         q = np.minimum(np.maximum(q0, lb), ub)  # = np.clip, at a third of its call overhead
-        X_err, e = self.error(q, target)
+        X_err, e = first if first is not None else self.error(q, target)
         cost = _cost(e, self._scale2)
         mu, it = 1.0, 0
         for it in range(1, p.max_iters + 1):

@@ -76,6 +76,11 @@ class CatheterRobot:
         self.ik_params = ik_params or IKParams()
         self._solver = DLSSolver(self.model, self.data, self.gripper_frame_id,
                                  self._weights(weights), self.ik_params)
+        # the drive's one-DOF joints, (q index, Jacobian column): `_drive_move`
+        self._drive = tuple((self.model.joints[j].idx_q, self.model.joints[j].idx_v)
+                            for j in (self.model.getJointId(n) for n in DRIVE_JOINTS if n in self.joint_names)
+                            if self.model.joints[j].nq == 1 and self.model.joints[j].nv == 1)
+        self._drive_cols: list[list[float]] | None = None  # their last Jacobian columns (a pre-test)
         self._rng = np.random.default_rng(0)
         self._seed_q: np.ndarray | None = None  # restart table, built on first use
         self._seed_p: np.ndarray | None = None
@@ -171,7 +176,11 @@ class CatheterRobot:
         q0 = np.minimum(np.maximum(self._checked_q(q0, "q0"), self.lower), self.upper)  # = np.clip, cheaper
         reach = self._reach(dt)
         p = params or self.ik_params
-        q, iters, X_err = self._solver.solve(target, q0, self.lower, self.upper, p)
+        drive, first = self._drive_move(target, q0, p)
+        if drive is not None:  # along / about one drive axis, the common increment: exact, one step
+            (q, X_err), iters = drive, 1
+        else:  # (the DLS starts from the error at q0 computed for the drive's test)
+            q, iters, X_err = self._solver.solve(target, q0, self.lower, self.upper, p, first=first)
         err = _errors(X_err)
         k = restarts if restarts > 0 and not _reached(err, p) else 0
         for seed in self._seeds(target, self.lower, self.upper, k):
@@ -217,6 +226,50 @@ class CatheterRobot:
         if dt != self._reach_dt:  # the same dt every tick: its travel is computed once
             self._reach_dt, self._reach_q = dt, _readonly(self.velocity_limit * dt)
         return self._reach_q
+
+    def _drive_move(self, target: pin.SE3, q0: np.ndarray, p: IKParams
+                    ) -> tuple[tuple[np.ndarray, pin.SE3] | None, tuple[pin.SE3, np.ndarray] | None]:
+        """(q, X_err): the target reached by moving one drive joint (insertion or roll) alone,
+        or None; and (X_err, e) at q0 for the DLS when it was computed and is still valid
+        (`DLSSolver.error`'s result, with ``data`` holding q0's Jacobians), else None.
+
+        A one-DOF joint moved alone by ``delta`` moves the gripper by ``exp6(delta * S)``, S its
+        Jacobian column in the gripper's frame (constant along that motion: the joints after
+        it do not move). So when the error twist e = log6(X(q0)^-1 target) is S times a scalar
+        (to 1e-9 of |e|: a translation along the insertion axis, a rotation about the roll
+        axis, the operator's common increments), that scalar is the exact solution, at the
+        cost of one Jacobian and one FK instead of a DLS iteration (~4x cheaper). It is taken
+        only when inside the position limits and verified to reach the target; otherwise (and
+        for every other target) the DLS solves from q0. The DLS would give almost the same
+        joints: its weights make the drive 1000x cheaper than the arm (`DRIVE_WEIGHT`), so for
+        such a target it moves the arm by ~1e-4 of the drive's step; here the arm stays."""
+        if not self._drive:
+            return None, None
+        first = self._solver.error(q0, target)
+        e = first[1].tolist()
+        ee = sum(x * x for x in e)
+        if ee == 0.0:
+            return None, first  # already there: the DLS returns q0 at once
+        # pre-test on the columns of the last call (they change slowly with q): an error twist
+        # more than ~0.06 degree (1e-3 rad) from every drive axis goes to the DLS without a Jacobian
+        if self._drive_cols is not None and not any(_nearly_parallel(e, ee, c, 1e-6) for c in self._drive_cols):
+            return None, first
+        m, d, f = self.model, self.data, self.gripper_frame_id
+        J = pin.getFrameJacobian(m, d, f, pin.ReferenceFrame.LOCAL)
+        self._drive_cols = [J[:, iv].tolist() for _, iv in self._drive]
+        for (iq, _), s in zip(self._drive, self._drive_cols):
+            ss, es = sum(x * x for x in s), sum(x * y for x, y in zip(e, s))
+            if not _nearly_parallel(e, ee, s, 1e-18):  # |e - delta s|^2 / |e|^2 > (1e-9)^2
+                continue
+            q = q0.copy()
+            q[iq] += es / ss
+            if not self.lower[iq] <= q[iq] <= self.upper[iq]:
+                return None, first
+            pin.forwardKinematics(m, d, q)
+            X_err = pin.updateFramePlacement(m, d, f).actInv(target)
+            # (the FK at q replaced q0's placements in data, not its Jacobians; the DLS recomputes both)
+            return ((q, X_err), None) if _reached(_errors(X_err), p) else (None, None)
+        return None, first
 
     def _limit_reason(self, q: np.ndarray, X_err: pin.SE3, eps: float = 1e-12) -> str:
         """Why a solution within the position limits missed the target: "joint_limit" when a
@@ -308,6 +361,15 @@ def _build_model(xml: str, source: str, X_W_base: pin.SE3) -> pin.Model:
             frame.placement = X_W_base * frame.placement
             model.frames[i] = frame
     return model
+
+
+def _nearly_parallel(e: list[float], ee: float, s: list[float], tol: float) -> bool:
+    """|e - (e.s / s.s) s|^2 <= tol |e|^2 (ee = |e|^2), on plain floats."""
+    ss = sum(x * x for x in s)
+    if ss == 0.0:
+        return False
+    es = sum(x * y for x, y in zip(e, s))
+    return ee - es * es / ss <= tol * ee
 
 
 def _velocity_scale(dq: np.ndarray, reach: np.ndarray) -> float:

@@ -142,6 +142,53 @@ def test_drive_joints_take_axial_motion(full: CatheterRobot) -> None:
     assert np.max(np.abs(twist.q[arm] - q0[arm])) < 1e-6
 
 
+@pytest.mark.parametrize("d", [1e-6, 1e-3, 0.02])
+def test_an_increment_along_one_drive_axis_moves_that_joint_alone(full: CatheterRobot, d: float) -> None:
+    """The operator's common increments (along the insertion axis, about the roll axis) are
+    solved exactly by that joint alone in one step; the DLS, whose weights make the drive 1000x
+    cheaper than the arm, gives the same pose and nearly the same joints."""
+    q0 = full.home_q()
+    q0[full.joint_index("insertion")] = 0.05  # mid-travel: a pull-back fits too
+    X0 = full.fk(q0)
+    i_ins, i_roll = full.joint_index("insertion"), full.joint_index("roll")
+    arm = [i for i in range(full.nq) if i not in (i_ins, i_roll)]
+    dls = CatheterRobot("full")
+    dls._drive = ()  # the DLS alone, for comparison
+    for sign in (1.0, -1.0):
+        target = pin.SE3(X0.rotation, X0.translation + X0.rotation @ [sign * d, 0, 0])
+        res = full.ik(target, q0)
+        assert res.converged and res.iterations == 1
+        assert np.array_equal(np.delete(res.q, i_ins), np.delete(q0, i_ins))  # nothing else moved
+        assert res.q[i_ins] - q0[i_ins] == pytest.approx(sign * d, rel=1e-9)
+        assert max(pose_errors(full, res.q, target)) < 1e-12
+        ref = dls.ik(target, q0)
+        assert ref.converged and max(pose_errors(dls, ref.q, target)) < TOL_P
+        assert np.max(np.abs(ref.q[arm] - q0[arm])) < 1e-2 * d and ref.q[i_ins] == pytest.approx(res.q[i_ins], rel=1e-3)
+        angle = sign * min(d * 10.0, 0.3)  # (rad)
+        twist = pin.SE3(X0.rotation @ pin.exp3(np.array([angle, 0, 0])), X0.translation)
+        res = full.ik(twist, q0)
+        assert res.converged and res.iterations == 1
+        assert np.array_equal(np.delete(res.q, i_roll), np.delete(q0, i_roll))
+        assert res.q[i_roll] - q0[i_roll] == pytest.approx(angle, rel=1e-9)
+
+
+def test_other_increments_and_the_velocity_limit_with_the_drive_path(full: CatheterRobot) -> None:
+    q0 = full.home_q()
+    q0[full.joint_index("insertion")] = 0.05
+    X0 = full.fk(q0)
+    i_ins = full.joint_index("insertion")
+    # sideways: no drive joint can do it alone, the DLS moves the arm
+    side = pin.SE3(X0.rotation, X0.translation + X0.rotation @ [0, 1e-3, 0])
+    res = full.ik(side, q0)
+    assert res.converged and max(pose_errors(full, res.q, side)) < TOL_P
+    assert np.max(np.abs(np.delete(res.q - q0, i_ins))) > 1e-5
+    # a 20 mm push in one 1 ms tick: the drive's step is cut to its velocity limit
+    push = pin.SE3(X0.rotation, X0.translation + X0.rotation @ [0.02, 0, 0])
+    res = full.ik(push, q0, dt=1e-3)
+    assert res.clip_reason == "velocity_limit" and not res.converged
+    assert res.q[i_ins] - q0[i_ins] == pytest.approx(full.velocity_limit[i_ins] * 1e-3, rel=1e-9)
+
+
 def test_arm_takes_over_when_insertion_is_at_its_limit(full: CatheterRobot) -> None:
     q0 = full.home_q()  # insertion = 0 = lower limit
     X0 = full.fk(q0)
