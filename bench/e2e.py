@@ -154,16 +154,6 @@ def session_pids(sid: int) -> list[int]:
     return out
 
 
-def cpu_times() -> dict[str, float]:
-    """This machine's CPU seconds so far, all CPUs together, from /proc/stat: busy (user, nice,
-    system, irq, softirq), idle and steal (time the hypervisor ran something else on a vCPU
-    that wanted to run)."""
-    f = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-    ticks = os.sysconf("SC_CLK_TCK")
-    return {"busy": (f[0] + f[1] + f[2] + f[5] + f[6]) / ticks, "idle": (f[3] + f[4]) / ticks,
-            "steal": (f[7] if len(f) > 7 else 0) / ticks}
-
-
 def cpu_by_process(pids: list[int]) -> dict[int, tuple[str, float]]:
     """{pid: (name, CPU seconds so far)} of the live ``pids``."""
     return {pid: got for pid in pids if (got := _proc_cpu_s(pid)) is not None}
@@ -291,7 +281,7 @@ def main() -> int:
             sub.drain()
         # the services run in sessions of their own, children of the launcher (its session)
         pids = [up.pid, client.pid, *session_pids(up.pid)]
-        cpu0, machine0, t0 = cpu_by_process(pids), cpu_times(), time.monotonic()
+        cpu0, t0 = cpu_by_process(pids), time.monotonic()
         t_end = t0 + args.duration
         while time.monotonic() < t_end:
             time.sleep(0.2)
@@ -301,7 +291,6 @@ def main() -> int:
         if sys.stderr.isatty():
             print(file=sys.stderr)
         shares = cpu_shares(cpu0, cpu_by_process(pids), time.monotonic() - t0)
-        machine = {k: round((v - machine0[k]) / (time.monotonic() - t0), 3) for k, v in cpu_times().items()}
         physics = [m for m in subs["physics"].drain() if m.state == "running"]
         gateway = subs["gateway"].latest
         # each service's own figures at the end (loop rate, per-topic counts, IK time, ...)
@@ -346,8 +335,6 @@ def main() -> int:
                           "normal"),
         "targets": {"e2e_latency_ms_p99": 5.0, "physics_real_time_factor": 1.0},
         "cpu_share_of_one_core": shares,
-        # the whole machine over the measured window, in cores: busy, idle and stolen by the host
-        "machine_cores": machine,
         "machine_floor_before_start": floor,
         # each hop's own figure (no extra subscriber): how old the device sample behind its
         # input was when it took it up (kinematics: at its tick; physics: at the step on its
