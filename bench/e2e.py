@@ -226,6 +226,8 @@ def main() -> int:
     ap.add_argument("--no-fmu", action="store_true", help="without the drive-dynamics FMU")
     ap.add_argument("--physics-priority", choices=("auto", "fifo", "nice", "none"), default=None,
                     help="the physics' --priority (default: the service's own default)")
+    ap.add_argument("--physics-option", action="append", default=[], metavar="ARG",
+                    help="an argument for the physics service, e.g. --physics-option=--early-steps=3 (repeatable)")
     ap.add_argument("--device-option", action="append", default=[], metavar="KEY=VALUE",
                     help="passed to the gateway's device (repeatable)")
     ap.add_argument("--hops", action="store_true",
@@ -246,8 +248,9 @@ def main() -> int:
     stack = (f'[services.gateway]\nargs = ["--udp-port", "{port}", '
              f'"--e2e-window", "{args.e2e_window}", "--e2e-log", "{tmp / "e2e.csv"}"'
              + "".join(f', "--device-option", "{o}"' for o in args.device_option) + ']\n')
-    if args.physics_priority:
-        stack += f'[services.physics]\nargs = ["--priority", "{args.physics_priority}"]\n'
+    physics_args = args.physics_option + (["--priority", args.physics_priority] if args.physics_priority else [])
+    if physics_args:
+        stack += "[services.physics]\nargs = [" + ", ".join(f'"{a}"' for a in physics_args) + "]\n"
     (tmp / "stack.toml").write_text(stack)
     sim_id = f"e2e{os.getpid()}"
     cmd = [sys.executable, "-m", "services.cli", "up", "--headless", "--clock", "realtime", "--device",
@@ -345,6 +348,7 @@ def main() -> int:
         # a pose's arrival at the physics -> the start of the step on it (the phase wait)
         "physics_pose_wait_ms": {k: statuses.get("physics", {}).get(f"pose_wait_{k}_ms") for k in ("median", "p99")},
         "device_options": args.device_option,
+        "physics_options": args.physics_option,
         "service_status": statuses,
     }
     if args.hops:

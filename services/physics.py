@@ -15,7 +15,7 @@ Publishes:
 
 Clocks: ``realtime`` free-runs against the wall clock on the latest gripper pose (a slow step
 is not made up for: the real-time factor reports it); a pose's arrival may start the next step
-up to `EARLY_STEP` of a step early, so the steps fall in phase with the poses; ``lockstep`` advances step k only once the
+up to `EARLY_STEP` steps early (`step_wait`, ``--early-steps``), so the steps fall in phase with the poses; ``lockstep`` advances step k only once the
 GripperPose of step k has arrived (see docs/contracts.md), so a run is bit-for-bit repeatable.
 """
 from __future__ import annotations
@@ -42,7 +42,7 @@ GRIPPER_MAX_RATE = 2.0 * np.pi
 #: realtime: a step on a pose that arrived since the last step may start this fraction of a step
 #: ahead of the wall clock (sim time then leads by less than a step; the real-time factor over
 #: any window stays that of the wall clock).
-EARLY_STEP = 0.9
+EARLY_STEP = 3.0
 #: lockstep: re-publish the last tick after this long without the next input, s.
 STALL_REPUBLISH_S = 1.0
 _unpack3, _unpack4 = struct.Struct("<3d").unpack, struct.Struct("<4d").unpack
@@ -97,6 +97,7 @@ class PhysicsService(Service):
         self.state_rate_hz: float = args.state_rate
         self.wait_for: list[str] = list(args.wait_for)
         self.priority: str = args.priority
+        self.early_steps: float = args.early_steps
         self._priority = "normal"
         self._lock = threading.Condition()
         self._pose: GripperPose | None = None              # realtime: latest
@@ -331,11 +332,9 @@ class PhysicsService(Service):
                 self.stop_event.wait(0.01)
                 continue
             behind = (now - t_wall0) - (float(self.sim.time) - sim_t0)
-            # a pose not yet stepped on may be stepped on up to EARLY_STEP of a step ahead of the
-            # wall clock: the steps fall in phase with the poses instead of half a step after them
-            lead = EARLY_STEP * self.dt if new else 0.0
-            if behind < -lead:
-                self._sleep_until(now - behind - lead)
+            wait = step_wait(behind, new, self.dt, self.early_steps)
+            if wait > 0.0:
+                self._sleep_until(now + wait)
                 continue
             if behind > 0.1:   # more than 100 ms late: do not try to catch up, re-anchor
                 t_wall0, sim_t0 = now - 0.0, float(self.sim.time)
@@ -394,6 +393,21 @@ class PhysicsService(Service):
         }
 
 
+def step_wait(behind_s: float, new_pose: bool, dt: float, early_steps: float = EARLY_STEP) -> float:
+    """Realtime: how long (s) the stepping thread waits before its next step, 0 to step now.
+
+    ``behind_s`` is wall time minus sim time since the anchor. Without a new pose the step waits
+    for the wall clock (a step when sim time has caught up, on the last pose). A pose not yet
+    stepped on may be stepped on while sim time is up to ``early_steps`` steps ahead of the wall
+    clock: the steps fall in phase with the poses, and a pose that arrives soon after another
+    (the kinematics ticking twice in quick succession, or jitter) need not wait for the clock.
+    The sim then runs at most ``early_steps + 1`` steps ahead of the wall clock; over time it
+    keeps the wall clock's rate (the real-time factor). 0.9 until 2026-12-24 (a pose arriving
+    just after an early step then waited up to a step); 3 since (docs/runtime.md)."""
+    lead = early_steps * dt if new_pose else 0.0
+    return max(0.0, -behind_s - lead)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cathlab physics", description=__doc__.splitlines()[0])
     add_runtime_args(parser)
@@ -404,6 +418,9 @@ def build_parser() -> argparse.ArgumentParser:
                              f"{FIFO_PRIORITY}; 'nice': nice {NICE_BOOST}; 'auto' (default): fifo if the process may "
                              "and has >= 2 CPUs, else nice if it may, else none; 'none': as started. "
                              "See stepping_priority")
+    parser.add_argument("--early-steps", type=float, default=EARLY_STEP, metavar="N",
+                        help="realtime: a new gripper pose may start a step while sim time is up to N steps "
+                             f"ahead of the wall clock (default {EARLY_STEP:g})")
     parser.add_argument("--wait-for", action="append", default=[], metavar="SERVICE",
                         help="lockstep: wait for this service's liveliness before step 0 (repeatable; "
                              "the launcher passes every other service of the stack)")
@@ -414,6 +431,9 @@ def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     if args.state_rate <= 0:
         print(f"cathlab physics: --state-rate must be > 0, got {args.state_rate}")
+        return 2
+    if not 0.0 <= args.early_steps <= 100.0:
+        print(f"cathlab physics: --early-steps must be within [0, 100], got {args.early_steps}")
         return 2
     return PhysicsService(args).run()
 
