@@ -133,6 +133,8 @@ class GatewayService(Service):
         self.force_wait = LatencyWindow(self.args.e2e_window)  # its HapticForce in -> that force out
         self._force_in_ns = 0
         self.e2e_log = E2ELog(Path(self.args.e2e_log)) if self.args.e2e_log else None
+        if self.e2e_log is not None:  # writing 10 minutes of samples at the stop takes ~1 s
+            self.stop_deadline_s = type(self).stop_deadline_s + 3.0  # type: ignore[misc]
         self.subscribe("forces", "haptic_force", HapticForce, self.on_force, qos="realtime")
         if self.lockstep:
             self.subscribe("physics", "tick", StepTick, self.on_tick, qos="realtime")
@@ -281,17 +283,21 @@ class GatewayService(Service):
             self._read_events()
 
     def teardown(self) -> None:
-        """Close the device (it renders zero) and the rendered-force publisher; write the
-        ``--e2e-log``."""
-        if getattr(self, "e2e_log", None) is not None:
-            self.e2e_log.write()
-            self.log.info("gateway: %d end-to-end samples written to %s", self.e2e_log.kept, self.e2e_log.path)
+        """Close the device (it renders zero) and the rendered-force publisher; then write the
+        ``--e2e-log`` (after the device is safe: 10 minutes of samples take ~1 s to write)."""
         if getattr(self, "pub_force", None) is not None:
             self.pub_force.close()
             self.pub_force = None  # type: ignore[assignment]
         if self.device is not None:
             self.device.close()
             self.device = None
+        if getattr(self, "e2e_log", None) is not None:
+            try:
+                self.e2e_log.write()
+            except OSError as exc:
+                self.log.error("gateway: could not write the end-to-end log %s: %s", self.e2e_log.path, exc)
+            else:
+                self.log.info("gateway: %d end-to-end samples written to %s", self.e2e_log.kept, self.e2e_log.path)
 
     def status_info(self) -> dict[str, float]:
         if not self._ready:  # the first status goes out before setup

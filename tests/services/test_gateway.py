@@ -462,6 +462,14 @@ def test_the_gateway_reports_how_long_a_force_waits_for_its_reply(gateways, tmp_
     assert np.all(np.diff(rows[:, 0]) > 0) and t_start < rows[0, 0] and rows[-1, 0] < time.monotonic()
 
 
+def test_an_unwritable_e2e_log_is_reported_and_the_gateway_still_stops_cleanly(gateways) -> None:  # type: ignore[no-untyped-def]
+    gw = GatewayProc("--device", "mock", "--e2e-log", "/proc/no-such-dir/e2e.csv", "--log-level", "info")
+    gateways.append(gw)
+    code, err = gw.stop()
+    assert code == 0, err
+    assert "could not write the end-to-end log /proc/no-such-dir/e2e.csv" in err
+
+
 def test_the_e2e_log_keeps_the_newest_samples_in_order() -> None:
     log = E2ELog(Path("unused.csv"), n=4)
     for i in range(1, 7):
