@@ -19,8 +19,12 @@ CSV, which is kept as ``e2e_log`` when ``--keep-log DIR`` is given. (Until 2026-
 window's figures are still given as ``e2e_last_window``.) The other figures are read from the
 services' ``ServiceStatus`` at the end of the run.
 
-    .venv/bin/python bench/e2e.py [--duration 30] [--no-fmu] [--e2e-window 500] [--hops] [--keep-log DIR]
-                                  [--physics-priority auto|fifo|nice|none] [--device-option K=V]
+    .venv/bin/python bench/e2e.py [--duration 30] [--no-fmu] [--scenario free|contact] [--e2e-window 500]
+                                  [--hops] [--keep-log DIR] [--physics-priority auto|fifo|nice|none]
+                                  [--physics-option ARG] [--device-option K=V]
+
+``--scenario contact`` measures the chain with the catheter in `curved`'s second bend (~100
+contacts, a haptic force of newtons) instead of moving freely from the inlet (`SCENARIOS`).
 
 ``physics_sched`` says how the physics' stepping thread was scheduled (by default SCHED_FIFO where
 the process may, see ``services.physics.stepping_priority``).
