@@ -14,7 +14,7 @@ taken at the render thread's write, which that reply then carried ≤ 1 ms later
 
 ``e2e_latency_ms_median`` / ``_p99`` (and ``e2e_run``: p99.9, max, the share above 5 ms) cover
 every sample of the measured ``--duration`` — the gateway writes each one to its ``--e2e-log``
-CSV, which is kept as ``e2e_log`` when ``--keep-log DIR`` is given. (Until 2026-12-24 they covered only the gateway's last
+CSV, copied to ``DIR/e2e.csv`` when ``--keep-log DIR`` is given. (Until 2026-12-24 they covered only the gateway's last
 ``--e2e-window`` samples at the end of the run, default 500, i.e. its last half second; that
 window's figures are still given as ``e2e_last_window``.) The other figures are read from the
 services' ``ServiceStatus`` at the end of the run.
@@ -55,8 +55,8 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -211,13 +211,13 @@ def run_figures(log: Path, t0: float, t_end: float) -> dict:
     if not len(rows):
         raise SystemExit(f"bench/e2e.py: no end-to-end sample in the measured window ({log})")
     e2e, wait = rows[:, 1], rows[:, 2]
+    second = np.floor(rows[:, 0] - t0)  # whole seconds into the window
+    per_second = [e2e[second == k] for k in range(int(t_end - t0 + 1e-9))]
     return {"samples": int(len(rows)), "median_ms": float(np.median(e2e)), "p99_ms": float(np.percentile(e2e, 99)),
             "p999_ms": float(np.percentile(e2e, 99.9)), "max_ms": float(e2e.max()),
             "over_5ms_fraction": float(np.mean(e2e > 5.0)),
             # p99 of each whole second: how evenly the tail is spread over the run
-            "p99_per_second_ms": [round(float(np.percentile(e2e[(rows[:, 0] >= a) & (rows[:, 0] < a + 1.0)], 99)), 3)
-                                  for a in np.arange(t0, t_end - 0.999, 1.0)
-                                  if np.any((rows[:, 0] >= a) & (rows[:, 0] < a + 1.0))],
+            "p99_per_second_ms": [round(float(np.percentile(v, 99)), 3) for v in per_second if v.size],
             "force_wait_ms": {"median": float(np.median(wait)), "p99": float(np.percentile(wait, 99))}}
 
 

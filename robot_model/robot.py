@@ -238,7 +238,8 @@ class CatheterRobot:
         it do not move). So when the error twist e = log6(X(q0)^-1 target) is S times a scalar
         (to 1e-9 of |e|: a translation along the insertion axis, a rotation about the roll
         axis, the operator's common increments), that scalar is the exact solution, at the
-        cost of one Jacobian and one FK instead of a DLS iteration (~4x cheaper). It is taken
+        cost of one Jacobian and one FK instead of a DLS iteration (the IK call 56 -> 34 us in
+        `bench/kinematics.py`). It is taken
         only when inside the position limits and verified to reach the target; otherwise (and
         for every other target) the DLS solves from q0. The DLS would give almost the same
         joints: its weights make the drive 1000x cheaper than the arm (`DRIVE_WEIGHT`), so for
@@ -252,17 +253,17 @@ class CatheterRobot:
             return None, first  # already there: the DLS returns q0 at once
         # pre-test on the columns of the last call (they change slowly with q): an error twist
         # more than ~0.06 degree (1e-3 rad) from every drive axis goes to the DLS without a Jacobian
-        if self._drive_cols is not None and not any(_nearly_parallel(e, ee, c, 1e-6) for c in self._drive_cols):
+        if self._drive_cols is not None and all(_along(e, ee, c, 1e-6) is None for c in self._drive_cols):
             return None, first
         m, d, f = self.model, self.data, self.gripper_frame_id
         J = pin.getFrameJacobian(m, d, f, pin.ReferenceFrame.LOCAL)
         self._drive_cols = [J[:, iv].tolist() for _, iv in self._drive]
         for (iq, _), s in zip(self._drive, self._drive_cols):
-            ss, es = sum(x * x for x in s), sum(x * y for x, y in zip(e, s))
-            if not _nearly_parallel(e, ee, s, 1e-18):  # |e - delta s|^2 / |e|^2 > (1e-9)^2
+            delta = _along(e, ee, s, 1e-18)  # |e - delta s| <= 1e-9 |e|
+            if delta is None:
                 continue
             q = q0.copy()
-            q[iq] += es / ss
+            q[iq] += delta
             if not self.lower[iq] <= q[iq] <= self.upper[iq]:
                 return None, first
             pin.forwardKinematics(m, d, q)
@@ -363,13 +364,14 @@ def _build_model(xml: str, source: str, X_W_base: pin.SE3) -> pin.Model:
     return model
 
 
-def _nearly_parallel(e: list[float], ee: float, s: list[float], tol: float) -> bool:
-    """|e - (e.s / s.s) s|^2 <= tol |e|^2 (ee = |e|^2), on plain floats."""
+def _along(e: list[float], ee: float, s: list[float], tol: float) -> float | None:
+    """delta = e.s / s.s when e is s times delta to within |e - delta s|^2 <= tol |e|^2
+    (ee = |e|^2), else None; on plain floats."""
     ss = sum(x * x for x in s)
     if ss == 0.0:
-        return False
+        return None
     es = sum(x * y for x, y in zip(e, s))
-    return ee - es * es / ss <= tol * ee
+    return es / ss if ee - es * es / ss <= tol * ee else None
 
 
 def _velocity_scale(dq: np.ndarray, reach: np.ndarray) -> float:

@@ -39,9 +39,9 @@ from services.runtime import LatencyWindow, LivelinessWatcher, Service, add_runt
 #: limits are 0.15 m/s and 2π rad/s; see `PhysicsService._apply_pose`).
 GRIPPER_MAX_SPEED = 0.08
 GRIPPER_MAX_RATE = 2.0 * np.pi
-#: realtime: a step on a pose that arrived since the last step may start this fraction of a step
-#: ahead of the wall clock (sim time then leads by less than a step; the real-time factor over
-#: any window stays that of the wall clock).
+#: realtime: a step on a pose that arrived since the last step may start while sim time is up to
+#: this many steps ahead of the wall clock (`step_wait`; sim time then leads by at most one step
+#: more; the real-time factor over any window stays that of the wall clock).
 EARLY_STEP = 3.0
 #: lockstep: re-publish the last tick after this long without the next input, s.
 STALL_REPUBLISH_S = 1.0
