@@ -1,7 +1,8 @@
 """Force handling: reduce every contact force on the catheter to the force rendered on the stylus.
 
 This is the seed study's ``handle_forces`` (§3.4) with every step pinned down, plus a new
-mode that renders the base force (what the gripper feels). Pure numpy, no messaging.
+mode that renders the base force (what the gripper feels). numpy and one compiled kernel
+(`sim_core._kernels_forces`), no messaging.
 
 Algorithm (``n_nodes`` nodes, node ``n_nodes - 1`` is the tip; all forces in N, world frame W):
 
@@ -63,9 +64,14 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from sim_core import _kernels_forces as FK
+
 __all__ = ["GROUPING_MODELS", "MODES", "AppliedForce", "ForceArgumentError", "handle_forces"]
 
 log = logging.getLogger(__name__)
+
+_NO_C, _NO_F = np.zeros(0), np.zeros((0, 3))  # no cluster (read-only: handed to _select)
+_NO_C.flags.writeable = _NO_F.flags.writeable = False
 
 #: mode -> one-line meaning
 MODES: dict[int, str] = {
@@ -146,8 +152,9 @@ def _float_arg(name: str, value: Any, *, positive: bool) -> float:
     return v
 
 
-def _entries(node: Any, force: Any, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
-    """Validate the contact entries; return ``node`` as an intp (k,) and ``force`` as float64 (k, 3)."""
+def _entries(node: Any, force: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Check the entries' shapes and types; return ``node`` (k,) integers and ``force`` float64
+    (k, 3). Their values (node range, finiteness) are checked by `reduce_contacts`."""
     node_a = np.asarray(node)
     force_a = np.asarray(force, dtype=np.float64)
     if node_a.ndim != 1:
@@ -156,19 +163,21 @@ def _entries(node: Any, force: Any, n_nodes: int) -> tuple[np.ndarray, np.ndarra
     if k == 0:
         if force_a.size != 0:
             raise ForceArgumentError(f"force must have shape (0, 3) for 0 nodes, got {force_a.shape}")
-        return np.zeros(0, dtype=np.intp), np.zeros((0, 3))
+        return node_a, force_a
     if node_a.dtype.kind not in "iu":
         raise ForceArgumentError(f"node must hold integers, got dtype {node_a.dtype}")
     if force_a.shape != (k, 3):
         raise ForceArgumentError(f"force must have shape ({k}, 3) to match node, got {force_a.shape}")
-    # one reduction checks both ends: seen as unsigned, a negative index is huge
-    if int(node_a.view(node_a.dtype.str.replace("i", "u")).max()) >= n_nodes:
-        lo, hi = int(node_a.min()), int(node_a.max())
+    return node_a, force_a
+
+
+def _value_error(status: int, node: np.ndarray, n_nodes: int) -> ForceArgumentError:
+    """The error for a `reduce_contacts` status other than OK."""
+    if status == FK.NODE_OUT_OF_RANGE:
+        lo, hi = int(node.min()), int(node.max())
         bad = lo if lo < 0 else hi
-        raise ForceArgumentError(f"node index {bad} is outside [0, n_nodes - 1 = {n_nodes - 1}]")
-    if not np.isfinite(force_a).all():
-        raise ForceArgumentError("force holds NaN or Inf; every component must be finite (N)")
-    return node_a.astype(np.intp, copy=False), force_a
+        return ForceArgumentError(f"node index {bad} is outside [0, n_nodes - 1 = {n_nodes - 1}]")
+    return ForceArgumentError("force holds NaN or Inf; every component must be finite (N)")
 
 
 def _base_force(base_force: Any) -> np.ndarray:
@@ -183,84 +192,7 @@ def _base_force(base_force: Any) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
-# kernels
-
-
-def node_forces(node: np.ndarray, force: np.ndarray, n_nodes: int) -> np.ndarray:
-    """Sum the entries per node: ``f[i] = Σ_{node[j] = i} force[j]``.
-
-    Args:
-        node: (k,) int node indices in [0, n_nodes), repeats allowed (not checked here).
-        force: (k, 3) forces, N.
-        n_nodes: number of catheter nodes.
-
-    Returns:
-        (n_nodes, 3) per-node force, N.
-    """
-    f = np.empty((n_nodes, 3))
-    for j in range(3):
-        f[:, j] = np.bincount(node, weights=force[:, j], minlength=n_nodes)
-    return f
-
-
-def cluster_starts(active: np.ndarray, clusterization_factor: int) -> np.ndarray:
-    """Split the sorted force-bearing node indices into clusters.
-
-    Args:
-        active: (m,) sorted indices of the force-bearing nodes, m >= 1.
-        clusterization_factor: the longest run of force-free nodes that does not split a cluster.
-
-    Returns:
-        (n_clusters,) positions in ``active`` where each cluster starts (the first is 0).
-    """
-    # gap[j] = number of force-free nodes before active[j]; the first always starts a cluster
-    gap = np.empty(active.shape[0], dtype=np.intp)
-    gap[0] = clusterization_factor + 1
-    np.subtract(active[1:], active[:-1] + 1, out=gap[1:])
-    return np.flatnonzero(gap > clusterization_factor)
-
-
-def approximate_clusters(
-    i: np.ndarray, f_i: np.ndarray, m_i: np.ndarray, starts: np.ndarray, grouping_model: int, sigma: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Gaussian-weighted mean force of each cluster and its application node.
-
-    Args:
-        i: (m,) sorted force-bearing node indices; f_i: (m, 3) their forces, N; m_i: (m,) |f_i|, N.
-        starts: (n_clusters,) cluster start positions in ``i`` (from `cluster_starts`).
-        grouping_model: 0 = centre of gravity, 1 = node of highest |f_i|.
-        sigma: Gaussian width, nodes.
-
-    Returns:
-        ``(c, F)``: (n_clusters,) application nodes (node units) and (n_clusters, 3) forces, N.
-    """
-    if starts.shape[0] == 1:
-        return _approximate_one(i, f_i, m_i, grouping_model, sigma)
-    label = np.zeros(i.shape[0], dtype=np.intp)
-    label[starts[1:]] = 1
-    np.cumsum(label, out=label)
-    if grouping_model == 0:
-        c = np.add.reduceat(m_i * i, starts) / np.add.reduceat(m_i, starts)
-    else:
-        # the lowest node of each cluster whose |f| equals the cluster's maximum
-        at_peak = m_i == np.maximum.reduceat(m_i, starts)[label]
-        c = np.minimum.reduceat(np.where(at_peak, i, i[-1]), starts).astype(np.float64)
-    w = i - c[label]  # becomes the weights in place: exp(-(i - c)² / (2σ²))
-    w *= w
-    w *= -0.5 / (sigma * sigma)
-    np.exp(w, out=w)
-    big_f = np.add.reduceat(w[:, None] * f_i, starts, axis=0) / np.add.reduceat(w, starts)[:, None]
-    return c, big_f
-
-
-def _approximate_one(
-    i: np.ndarray, f_i: np.ndarray, m_i: np.ndarray, grouping_model: int, sigma: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """`approximate_clusters` for a single cluster (the common case), with fewer numpy calls."""
-    c = float(m_i @ i) / float(m_i.sum()) if grouping_model == 0 else float(i[np.argmax(m_i)])
-    d = i - c
-    w = np.exp(d * d * (-0.5 / (sigma * sigma)))
-    return np.array([c]), (w @ f_i / w.sum())[None, :]
+# selection
 
 
 def _select(mode: int, c: np.ndarray, big_f: np.ndarray, tip_bears_force: bool) -> list[AppliedForce]:
@@ -342,27 +274,22 @@ def handle_forces(
     mode = _choice_arg("mode", mode, MODES)
     clusterization_factor = _int_arg("clusterization_factor", clusterization_factor, 0)
     sigma = _float_arg("sigma_nodes", sigma_nodes, positive=True)
-    node_a, force_a = _entries(node, force, n_nodes)
+    node_a, force_a = _entries(node, force)
     base = _base_force(base_force) if mode == 4 else None
 
-    if base is not None and not verbosity:  # mode 4 needs no clusters
-        return [_reaction(base)]
     if node_a.shape[0] == 0:  # no contact (most steps of a free catheter): no cluster, no node sums
         if base is not None:
             return [_reaction(base)]
-        return _select(mode, np.zeros(0), np.zeros((0, 3)), False)
-    f = node_forces(node_a, force_a, n_nodes)
-    m = np.sqrt(np.einsum("ij,ij->i", f, f))
-    # force-bearing: |f_i| > 0 and |f_i| >= threshold (one comparison either way)
-    active = np.flatnonzero(m >= threshold if threshold > 0.0 else m > 0.0)
-    if active.shape[0]:
-        starts = cluster_starts(active, clusterization_factor)
-        c, big_f = approximate_clusters(active, f[active], m[active], starts, grouping_model, sigma)
-    else:
-        c, big_f = np.zeros(0), np.zeros((0, 3))
+        return _select(mode, _NO_C, _NO_F, False)
+    # one compiled call: the entries' values checked, summed per node, clustered, approximated
+    # (mode 4 too, for the check: it needs no clusters, but a bad entry is an error in every mode)
+    status, n, tip_bears_force, c, big_f = FK.reduce_contacts(
+        node_a, force_a, n_nodes, threshold, clusterization_factor, grouping_model, sigma)
+    if status != FK.OK:
+        raise _value_error(status, node_a, n_nodes)
+    c, big_f = c[:n], big_f[:n]
     if verbosity:
         _log_clusters(c, big_f)
     if base is not None:
         return [_reaction(base)]
-    tip_bears_force = bool(active.shape[0]) and active[-1] == n_nodes - 1
     return _select(mode, c, big_f, tip_bears_force)

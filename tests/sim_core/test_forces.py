@@ -311,3 +311,54 @@ def test_outputs_are_read_only_and_independent_of_the_input() -> None:
     force[:] = 0.0
     assert out[1].force[2] == 3.0
     assert AppliedForce(1.0, np.array([3.0, 4.0, 0.0])).magnitude == 5.0
+
+
+# ----------------------------------------------------------------------------- against a reference
+
+
+def reference(node: np.ndarray, force: np.ndarray, n_nodes: int, threshold: float, cf: int,
+              grouping: int, sigma: float) -> list[tuple[float, np.ndarray]]:
+    """Steps 1-3 of the module docstring written out in plain Python, one cluster at a time."""
+    f = [np.zeros(3) for _ in range(n_nodes)]
+    for i, fi in zip(node.tolist(), force):
+        f[i] = f[i] + fi
+    m = [float(np.sqrt(v @ v)) for v in f]
+    bearing = [i for i in range(n_nodes) if m[i] > 0.0 and m[i] >= threshold]
+    clusters: list[list[int]] = []
+    for i in bearing:
+        if clusters and i - clusters[-1][-1] - 1 <= cf:
+            clusters[-1].append(i)
+        else:
+            clusters.append([i])
+    out = []
+    for cl in clusters:
+        if grouping == 0:
+            c = sum(m[i] * i for i in cl) / sum(m[i] for i in cl)
+        else:
+            c = float(max(cl, key=lambda i: (m[i], -i)))
+        w = {i: math.exp(-((i - c) ** 2) / (2 * sigma * sigma)) for i in cl}
+        out.append((c, sum((w[i] * f[i] for i in cl), np.zeros(3)) / sum(w.values())))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_every_cluster_matches_a_plain_reference_on_random_contacts(seed: int) -> None:
+    """Random forces (not exact in binary), random clusters, both grouping models, and the node
+    dtypes the callers pass: int32 read-only views of a wire buffer (the forces service), int64."""
+    rng = np.random.default_rng(seed)
+    n_nodes = int(rng.integers(2, 120))
+    k = int(rng.integers(1, 250))
+    node = rng.integers(0, n_nodes, size=k)
+    force = rng.normal(scale=0.3, size=(k, 3))
+    threshold = float(rng.choice([0.0, 0.2, 0.6]))
+    cf, grouping, sigma = int(rng.integers(0, 4)), int(seed % 2), float(rng.choice([0.7, 2.0, 5.0]))
+    wire_node = np.frombuffer(node.astype("<i4").tobytes(), dtype="<i4")
+    wire_force = np.frombuffer(force.tobytes(), dtype="<f8").reshape(k, 3)
+    expected = reference(node, force, n_nodes, threshold, cf, grouping, sigma)
+    for n_arr, f_arr in ((node, force), (wire_node, wire_force)):
+        got = handle_forces(n_arr, f_arr, n_nodes=n_nodes, force_threshold=threshold, grouping_model=grouping,
+                            mode=0, clusterization_factor=cf, sigma_nodes=sigma)
+        assert len(got) == len(expected)
+        for a, (c, big_f) in zip(got, expected):
+            assert a.node == pytest.approx(c, rel=1e-12, abs=1e-12)
+            np.testing.assert_allclose(a.force, big_f, rtol=1e-11, atol=1e-14)
