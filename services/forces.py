@@ -44,6 +44,7 @@ import logging
 import math
 import sys
 import threading
+import time
 
 import numpy as np
 
@@ -65,7 +66,7 @@ from services._forces_render import (
     point_at_node,
 )
 from services.runtime import LatencyWindow, Service, Subscriber, add_runtime_args
-from sim_core.forces import GROUPING_MODELS, MODES
+from sim_core.forces import GROUPING_MODELS, MODES, handle_forces
 
 __all__ = ["WRENCH_HISTORY", "ForcesConfigError", "ForcesParams", "ForcesService", "HapticRenderer",
            "Rendered", "StepPairer", "build_parser", "main", "point_at_node"]
@@ -101,6 +102,7 @@ class ForcesService(Service):
             lib_log.setLevel(logging.INFO)
             lib_log.handlers[:] = logging.getLogger("cathlab").handlers
         self.renderer = HapticRenderer(params)
+        self._warm_kernel()
         self.pairer = StepPairer()
         self._lock = threading.Lock()
         self._steps = 0
@@ -124,6 +126,16 @@ class ForcesService(Service):
         self.log.info("mode %d, grouping %d, threshold %g N, clusterization factor %d, blend %g s",
                       params.mode, params.grouping_model, params.threshold, params.clusterization_factor,
                       params.blend_time_s)
+
+    def _warm_kernel(self) -> None:
+        """Load (or, without `make build`'s cache, compile) `handle_forces`' kernel for the arrays
+        a ContactForces carries, before the service is alive: else the first step with contacts
+        waited for it (~0.1 s from the cache, seconds to compile)."""
+        t0 = time.perf_counter()
+        node = np.frombuffer(np.zeros(1, "<i4").tobytes(), "<i4")
+        force = np.frombuffer(np.ones(3).tobytes(), "<f8").reshape(1, 3)
+        handle_forces(node, force, n_nodes=2, force_threshold=0.0, grouping_model=0, mode=1, clusterization_factor=1)
+        self.log.info("force handling kernel ready in %.2f s", time.perf_counter() - t0)
 
     # -- inputs (Zenoh threads) ------------------------------------------------------------
     def _on_wrench(self, msg: BaseWrench) -> None:
