@@ -88,6 +88,18 @@ def reduce_contacts(node, force, n_nodes, threshold, clusterization_factor, grou
             fx += w * f[i, 0]
             fy += w * f[i, 1]
             fz += w * f[i, 2]
+        if w_sum == 0.0:  # every weight underflowed (sigma far below the node spacing): the limit
+            # sigma -> 0 of the weighted mean, the mean of the force-bearing node(s) nearest c
+            d_min = math.inf
+            for q in range(s, e):
+                d_min = min(d_min, abs(active[q] - cj))
+            for q in range(s, e):
+                i = active[q]
+                if abs(i - cj) == d_min:
+                    w_sum += 1.0
+                    fx += f[i, 0]
+                    fy += f[i, 1]
+                    fz += f[i, 2]
         c[n_clusters] = cj
         big_f[n_clusters, 0] = fx / w_sum
         big_f[n_clusters, 1] = fy / w_sum

@@ -22,7 +22,9 @@ Algorithm (``n_nodes`` nodes, node ``n_nodes - 1`` is the tip; all forces in N, 
    - ``grouping_model = 1``: ``c`` = the node of highest ``|f_i|`` (lowest index on a tie).
 
    ``F`` is a weighted *mean*, as in the study: two equal forces on neighbouring nodes give
-   that force, not twice it.
+   that force, not twice it. Where every weight underflows to 0 (σ far below one node), ``F``
+   is its limit as σ → 0: the mean force of the cluster's force-bearing node(s) nearest ``c``
+   (never NaN).
 4. **Mode** (what is returned, a list of `AppliedForce`):
 
    - ``0``: every cluster's approximated force, in node order;

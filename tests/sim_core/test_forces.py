@@ -362,3 +362,19 @@ def test_every_cluster_matches_a_plain_reference_on_random_contacts(seed: int) -
         for a, (c, big_f) in zip(got, expected):
             assert a.node == pytest.approx(c, rel=1e-12, abs=1e-12)
             np.testing.assert_allclose(a.force, big_f, rtol=1e-11, atol=1e-14)
+
+
+@pytest.mark.parametrize("grouping", [0, 1])
+def test_a_sigma_far_below_a_node_gives_the_nearest_nodes_force_not_nan(grouping: int) -> None:
+    """exp(-(i - c)² / 2σ²) underflows to 0 for every node when σ = 1e-3 nodes and c = 2.75: the
+    weighted mean would be 0/0. Its limit as σ -> 0 is the force of the node nearest c."""
+    node, force = np.array([2, 3]), np.array([[0.0, 1.0, 0.0], [0.0, 3.0, 0.0]])
+    (a,) = handle_forces(node, force, n_nodes=10, force_threshold=0.0, grouping_model=grouping, mode=0,
+                         clusterization_factor=1, sigma_nodes=1e-3)
+    assert a.node == (2.75 if grouping == 0 else 3.0)  # (1·2 + 3·3) / 4; the node of highest |f|
+    np.testing.assert_array_equal(a.force, [0.0, 3.0, 0.0])
+    # equidistant nodes share the limit: c = 2.5 between two equal magnitudes
+    (b,) = handle_forces(node, np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), n_nodes=10, force_threshold=0.0,
+                         grouping_model=0, mode=0, clusterization_factor=1, sigma_nodes=1e-3)
+    assert b.node == 2.5
+    np.testing.assert_array_equal(b.force, [0.5, 0.5, 0.0])
