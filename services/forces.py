@@ -66,7 +66,7 @@ from services._forces_render import (
     point_at_node,
 )
 from services.runtime import LatencyWindow, Service, Subscriber, add_runtime_args
-from sim_core.forces import GROUPING_MODELS, MODES, handle_forces
+from sim_core.forces import GROUPING_MODELS, MODES, warm_kernel
 
 __all__ = ["WRENCH_HISTORY", "ForcesConfigError", "ForcesParams", "ForcesService", "HapticRenderer",
            "Rendered", "StepPairer", "build_parser", "main", "point_at_node"]
@@ -128,13 +128,10 @@ class ForcesService(Service):
                       params.blend_time_s)
 
     def _warm_kernel(self) -> None:
-        """Load (or, without `make build`'s cache, compile) `handle_forces`' kernel for the arrays
-        a ContactForces carries, before the service is alive: else the first step with contacts
-        waited for it (~0.1 s from the cache, seconds to compile)."""
+        """`handle_forces`' kernel loaded before the service is alive: else the first step with
+        contacts waited for it."""
         t0 = time.perf_counter()
-        node = np.frombuffer(np.zeros(1, "<i4").tobytes(), "<i4")
-        force = np.frombuffer(np.ones(3).tobytes(), "<f8").reshape(1, 3)
-        handle_forces(node, force, n_nodes=2, force_threshold=0.0, grouping_model=0, mode=1, clusterization_factor=1)
+        warm_kernel()
         self.log.info("force handling kernel ready in %.2f s", time.perf_counter() - t0)
 
     # -- inputs (Zenoh threads) ------------------------------------------------------------

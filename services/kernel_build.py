@@ -11,14 +11,11 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from sim_core import Simulation
 
 
 def build() -> None:
     from sim_core import CatheterParams, Simulation, load_kernels
+    from sim_core.forces import warm_kernel
 
     t0 = time.perf_counter()
     loaded = load_kernels()
@@ -41,26 +38,8 @@ def build() -> None:
     free.set_external_force(node=-1, force=(0.0, 0.0, -0.01))
     free.solve_static()
     free.step(3)
-    _warm_force_handling(sim)
+    warm_kernel()  # handle_forces' kernel, for the arrays its callers pass
     print(f"cathlab build: physics kernels ready ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
-
-
-def _warm_force_handling(sim: Simulation) -> None:
-    """`handle_forces`' kernel for the arrays the forces service passes (read-only int32 and
-    float64 views of a received message) and for the int64 nodes of plain numpy callers."""
-    import numpy as np
-
-    from sim_core import handle_forces
-
-    c = sim.contacts()
-    n_nodes = sim.params.n_nodes
-    node = np.asarray(c.node, np.int64) if len(c.node) else np.array([n_nodes - 1])
-    force = np.asarray(c.force, np.float64) if len(c.node) else np.ones((1, 3))
-    wire = (np.frombuffer(node.astype("<i4").tobytes(), "<i4"),
-            np.frombuffer(force.tobytes(), "<f8").reshape(-1, 3))
-    for n, f in ((node, force), wire):
-        handle_forces(n, f, n_nodes=n_nodes, force_threshold=0.0, grouping_model=0, mode=1,
-                      clusterization_factor=1)
 
 
 if __name__ == "__main__":

@@ -68,7 +68,7 @@ import numpy as np
 
 from sim_core import _kernels_forces as FK
 
-__all__ = ["GROUPING_MODELS", "MODES", "AppliedForce", "ForceArgumentError", "handle_forces"]
+__all__ = ["GROUPING_MODELS", "MODES", "AppliedForce", "ForceArgumentError", "handle_forces", "warm_kernel"]
 
 log = logging.getLogger(__name__)
 
@@ -229,7 +229,18 @@ def _log_clusters(c: np.ndarray, big_f: np.ndarray) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
-# public entry point
+# public entry points
+
+
+def warm_kernel() -> None:
+    """Load `reduce_contacts` from numba's cache (or compile it) for the arrays callers pass: int64
+    nodes (plain numpy), and read-only little-endian int32 nodes with read-only float64 forces
+    (views of a received ContactForces). Call it before a loop that must not stall at its first
+    contact (~0.1-0.4 s from the cache, seconds to compile)."""
+    node, force = np.array([1]), np.ones((1, 3))
+    wire = np.frombuffer(node.astype("<i4").tobytes(), "<i4"), np.frombuffer(force.tobytes(), "<f8").reshape(1, 3)
+    for n, f in ((node, force), wire):
+        FK.reduce_contacts(n, f, 2, 0.0, 1, 0, 2.0)
 
 
 def handle_forces(
