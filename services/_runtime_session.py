@@ -29,6 +29,23 @@ RENDEZVOUS_ENV = "CATHLAB_RENDEZVOUS"
 #: liveliness tokens vanish after this long (zenoh's default is 10 s). A killed process's
 #: TCP links close at once, so that case is detected in milliseconds regardless.
 LEASE_MS = 2000
+#: Zenoh's thread pools for a cathlab process, unless ``$ZENOH_RUNTIME`` says otherwise: the
+#: links' reactors ("acc" for accepted links, "net" for connected ones) handed over to a single
+#: "rx" worker. By default a received message woke three Zenoh threads before it reached Python
+#: (the reactor's, then one of two rx workers, whose work-stealing woke the other too); handed
+#: over, it wakes one. A 1 kHz ping-pong between two processes (docs/runtime.md) then costs ~20 %
+#: less CPU per message on each side. "tx" keeps its own thread: a router forwarding with a
+#: blocking put on the thread that must also drain the queue stalls (the two-host test caught it).
+ZENOH_RUNTIME_DEFAULT = "(acc: (handover: rx), net: (handover: rx), rx: (worker_threads: 1))"
+ZENOH_RUNTIME_ENV = "ZENOH_RUNTIME"
+
+
+def use_runtime_default() -> str:
+    """Set ``$ZENOH_RUNTIME`` to `ZENOH_RUNTIME_DEFAULT` unless the user set it; return the value
+    in effect. Zenoh reads it when it starts its thread pools, i.e. at this process's first
+    session, so this must run before that (`open_session` calls it); processes started from
+    here inherit it."""
+    return os.environ.setdefault(ZENOH_RUNTIME_ENV, ZENOH_RUNTIME_DEFAULT)
 
 
 def rendezvous() -> str:
@@ -103,6 +120,7 @@ def open_session(connect: Sequence[str] = (), listen: Sequence[str] = (), mode: 
     Raises:
         SessionError: the session could not be opened (e.g. a ``listen`` port is taken).
     """
+    use_runtime_default()
     if mode == "peer" and not listen and any(not _is_loopback(ep) for ep in connect):
         # Joining a router on another host: a peer would advertise only its loopback listener,
         # which the other host's peers cannot reach, and peers do not route for each other —

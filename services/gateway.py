@@ -49,6 +49,7 @@ from services.runtime import (
     Publisher,
     RateLoop,
     Service,
+    Subscriber,
     add_runtime_args,
 )
 
@@ -56,6 +57,7 @@ SWITCH_INTERVAL_S = 2e-4       # GIL hand-over: a packet thread never waits the 
 LATENCY_WINDOW = 4096          # packet-in -> OperatorCommand published, last N samples
 E2E_LOG_SAMPLES = 600_000      # --e2e-log keeps the newest 10 minutes of samples at 1 kHz
 WATCHED_SERVICES = ("physics", "forces")
+FORCE_RING = 8                 # HapticForces waiting for the next reply (polled), the oldest dropped
 
 
 def vec3(a: np.ndarray) -> Array:
@@ -135,10 +137,22 @@ class GatewayService(Service):
         self.e2e_log = E2ELog(Path(self.args.e2e_log)) if self.args.e2e_log else None
         if self.e2e_log is not None:  # writing 10 minutes of samples at the stop takes ~1 s
             self.stop_deadline_s = type(self).stop_deadline_s + 3.0  # type: ignore[misc]
-        self.subscribe("forces", "haptic_force", HapticForce, self.on_force, qos="realtime")
         if self.lockstep:
             self.subscribe("physics", "tick", StepTick, self.on_tick, qos="realtime")
         self._watch_liveliness()
+        # A device whose force leaves only in its replies (the UDP bridge) renders right before
+        # each reply, in its own thread (`loop`), and takes the HapticForce there too: polled from
+        # a small ring, the newest one, with no Python thread woken for each force's arrival
+        # (that thread took ~0.07 of a core at 1 kHz, and the GIL from the bridge). Other devices
+        # get each force in a callback that brings their render thread's next tick forward.
+        self._forces: Subscriber[HapticForce] | None = None  # (a reply may come before it is declared)
+        self._newest_force: HapticForce | None = None
+        self._render_at_reply = self.device.on_reply(self._render_reply)
+        if self._render_at_reply:
+            self._forces = self.subscribe("forces", "haptic_force", HapticForce, self._take_force, qos="realtime",
+                                          polled=True, ring=FORCE_RING)
+        else:
+            self._forces = self.subscribe("forces", "haptic_force", HapticForce, self.on_force, qos="realtime")
         self._ready = True
         self.log.info("gateway: device %r (max force %.3g N), %s clock", self.device_name,
                       self.core.max_force_N, self.clock)
@@ -159,15 +173,33 @@ class GatewayService(Service):
         self._alive = LivelinessWatcher(self.session, self.sim_id, on_change)
 
     # -- inputs (Zenoh threads) -------------------------------------------------------------
-    def on_force(self, msg: HapticForce) -> None:
+    def on_force(self, msg: HapticForce, in_ns: int = 0) -> None:
+        """A HapticForce to render from now on; ``in_ns``: when it came in (monotonic ns; 0: now),
+        the start of its wait for the device (`force_wait`)."""
         with self._render_lock:  # the step label and the force it names change together
             self.core.on_force(msg.force_W.numpy(), time.monotonic())
             self._force_step, self._force_time = msg.step, msg.sim_time
             if msg.trace_ns > self._trace_ns:
                 self._trace_ns, self._trace_pending = msg.trace_ns, True
-                self._force_in_ns = time.monotonic_ns()
+                self._force_in_ns = in_ns or time.monotonic_ns()
         if self.render_loop is not None:  # render it now, not half a period later on average
             self.render_loop.wake()
+
+    def _take_force(self, msg: HapticForce) -> None:
+        """(polled, the device's thread) Keep the newest of the forces waiting."""
+        self._newest_force = msg
+
+    def _render_reply(self) -> None:
+        """(the device's thread, right before a reply) Take the newest waiting HapticForce, then
+        render. Its wait (`force_wait`) starts at its publication (``stamp_ns``: the forces
+        service's monotonic clock, this host's when both run on it), as no thread notes its arrival."""
+        self._newest_force = None
+        if self._forces is not None:
+            self._forces.poll()
+        msg = self._newest_force
+        if msg is not None:
+            self.on_force(msg, in_ns=msg.stamp_ns)
+        self._render()
 
     def on_tick(self, msg: StepTick) -> None:
         """Lockstep: read the device once at (k+1)*dt and publish step k+1."""
@@ -251,7 +283,6 @@ class GatewayService(Service):
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         self._t0 = time.monotonic()
         render = None
-        self._render_at_reply = self.device.on_reply(self._render)
         if not self._render_at_reply:
             # the render ticks at the device rate, brought forward to each HapticForce's arrival
             # (at most one tick per half period): in phase with the force stream, each force

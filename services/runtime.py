@@ -156,9 +156,10 @@ class Service:
         return pub
 
     def subscribe(self, service: str, topic: str, type_: type[M], callback: Callable[[M], None],
-                  qos: str = "data", polled: bool = False) -> Subscriber[M]:
+                  qos: str = "data", polled: bool = False, ring: int = POLL_RING) -> Subscriber[M]:
         """Subscribe to ``cathlab/<sim_id>/<service>/<topic>``; ``callback`` runs on a Zenoh thread,
-        or, ``polled``, in the thread calling `poll_inputs` (a ring of `POLL_RING` samples waits).
+        or, ``polled``, in the thread calling `poll_inputs` or `Subscriber.poll` (a ring of ``ring``
+        samples waits, the oldest dropped when it is full).
 
         Bad payloads are logged (≤ 1/s), counted in the status and dropped; callback
         exceptions are logged and counted. ``qos`` documents the expected preset (Zenoh
@@ -166,10 +167,13 @@ class Service:
 
         Raises:
             RuntimeError: called before the session is open.
+            ValueError: unknown ``qos`` preset, or ``ring`` < 1.
         """
         qos_kwargs(qos)  # validate the name
+        if ring < 1:
+            raise ValueError(f"{self.name}: subscribe(ring={ring}): a polled ring holds at least one sample")
         sub = Subscriber(self._require_session(), keys.topic(self.sim_id, service, topic), type_, callback,
-                         logger=self.log, polled=POLL_RING if polled else 0)
+                         logger=self.log, polled=ring if polled else 0)
         self._subscribers.append(sub)
         return sub
 

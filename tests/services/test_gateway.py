@@ -420,8 +420,8 @@ def test_zenoh_device_process_drives_the_gateway(gateways) -> None:  # type: ign
 
 
 def test_the_gateway_reports_how_long_a_force_waits_for_its_reply(gateways, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    """`force_wait_*_ms` is the last part of the end-to-end figure: from the HapticForce's arrival
-    to the reply that carries it. Each force here names a device sample stamped 3 ms before it is
+    """`force_wait_*_ms` is the last part of the end-to-end figure: from the HapticForce's
+    publication (the UDP bridge takes it, polled, right before a reply) to the reply that carries it. Each force here names a device sample stamped 3 ms before it is
     published, so every sample's end-to-end time exceeds its wait by at least 3 ms, and so do
     the medians. ``--e2e-log`` writes every sample at the end, the same ones the status counts."""
     import socket

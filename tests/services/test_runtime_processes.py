@@ -194,3 +194,43 @@ def test_a_launched_service_stops_when_its_launcher_is_killed(hub, endpoint, sim
             os.kill(child_pid, signal.SIGKILL)  # only if the test failed: never leave it behind
         except ProcessLookupError:
             pass
+
+
+def _thread_names(pid: int) -> list[str]:
+    names = []
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/comm") as f:
+                names.append(f.read().strip())
+        except OSError:  # the thread ended meanwhile
+            pass
+    return names
+
+
+def _zenoh_threads(hub, endpoint, sim_id, runtime: str | None) -> list[str]:
+    """The Zenoh I/O threads ("rx-N", "net-N", "acc-N") of an echo service started with
+    ``$ZENOH_RUNTIME`` unset (None) or set to ``runtime``, once it is alive."""
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    if runtime is not None:
+        env["ZENOH_RUNTIME"] = runtime
+    proc = subprocess.Popen([sys.executable, "-m", ECHO, "--connect", endpoint, "--sim-id", sim_id],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        assert wait_alive(hub, sim_id, "echo", START_TIMEOUT_S)
+        assert _ping_pong(hub, sim_id, range(1, 3)) == [1, 2]  # its links are up and carry samples
+        return sorted(n for n in _thread_names(proc.pid) if n.split("-")[0] in ("rx", "net", "acc"))
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=10)
+
+
+def test_a_service_receives_on_zenoh_s_rx_thread_unless_told_otherwise(hub, endpoint, sim_id):
+    """By default a service hands Zenoh's link reactors ("net" for connected links, "acc" for
+    accepted ones) over to its rx worker (`ZENOH_RUNTIME_DEFAULT`): a received message wakes one
+    Zenoh thread, not a reactor's and then a worker's. A ``$ZENOH_RUNTIME`` the user set is left
+    alone (here Zenoh's own layout, with its reactor threads). (Blocking helpers of the rx pool,
+    e.g. for resolving an address, are named "rx-N" too, so the worker count is not asserted.)"""
+    ours = _zenoh_threads(hub, endpoint, sim_id, None)
+    assert "rx-0" in ours and not any(n.startswith(("net-", "acc-")) for n in ours), ours
+    theirs = _zenoh_threads(hub, endpoint, sim_id + "-b", "(rx: (worker_threads: 2))")
+    assert any(n.startswith(("net-", "acc-")) for n in theirs), theirs

@@ -418,6 +418,8 @@ def test_event_loop_runs_once_per_wake_up_and_stops_promptly(session, sim_id):
         hub.close()
     with pytest.raises(ValueError, match="polled subscriber"):
         svc.event_loop(Subscriber(session, keys.topic(sim_id, "t", "other"), StepTick, lambda m: None), lambda: None)
+    with pytest.raises(ValueError, match=r"ring=0\): a polled ring holds at least one sample"):
+        svc.subscribe("t", "other", StepTick, lambda m: None, polled=True, ring=0)
 
 
 class _Paced(Service):
