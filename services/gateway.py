@@ -147,6 +147,7 @@ class GatewayService(Service):
         # get each force in a callback that brings their render thread's next tick forward.
         self._forces: Subscriber[HapticForce] | None = None  # (a reply may come before it is declared)
         self._newest_force: HapticForce | None = None
+        self._last_poll_s = time.monotonic()
         self._render_at_reply = self.device.on_reply(self._render_reply)
         if self._render_at_reply:
             self._forces = self.subscribe("forces", "haptic_force", HapticForce, self._take_force, qos="realtime",
@@ -173,11 +174,12 @@ class GatewayService(Service):
         self._alive = LivelinessWatcher(self.session, self.sim_id, on_change)
 
     # -- inputs (Zenoh threads) -------------------------------------------------------------
-    def on_force(self, msg: HapticForce, in_ns: int = 0) -> None:
+    def on_force(self, msg: HapticForce, in_ns: int = 0, fresh_s: float | None = None) -> None:
         """A HapticForce to render from now on; ``in_ns``: when it came in (monotonic ns; 0: now),
-        the start of its wait for the device (`force_wait`)."""
+        the start of its wait for the device (`force_wait`); ``fresh_s``: the monotonic time (s)
+        its staleness counts from (None: now)."""
         with self._render_lock:  # the step label and the force it names change together
-            self.core.on_force(msg.force_W.numpy(), time.monotonic())
+            self.core.on_force(msg.force_W.numpy(), time.monotonic() if fresh_s is None else fresh_s)
             self._force_step, self._force_time = msg.step, msg.sim_time
             if msg.trace_ns > self._trace_ns:
                 self._trace_ns, self._trace_pending = msg.trace_ns, True
@@ -191,14 +193,18 @@ class GatewayService(Service):
 
     def _render_reply(self) -> None:
         """(the device's thread, right before a reply) Take the newest waiting HapticForce, then
-        render. Its wait (`force_wait`) starts at its publication (``stamp_ns``: the forces
-        service's monotonic clock, this host's when both run on it), as no thread notes its arrival."""
+        render. No thread notes when it arrived, only that it was after the previous reply's poll:
+        its staleness counts from that poll (the earliest it can have arrived, so a force that
+        waited through a pause of the device's packets is never taken for a fresh one; at 1 kHz
+        that is at most a millisecond early). Its wait (`force_wait`) starts at its publication
+        (``stamp_ns``: the forces service's monotonic clock, this host's when both run on it)."""
         self._newest_force = None
         if self._forces is not None:
             self._forces.poll()
+        since, self._last_poll_s = self._last_poll_s, time.monotonic()
         msg = self._newest_force
         if msg is not None:
-            self.on_force(msg, in_ns=msg.stamp_ns)
+            self.on_force(msg, in_ns=msg.stamp_ns, fresh_s=since)
         self._render()
 
     def on_tick(self, msg: StepTick) -> None:

@@ -352,6 +352,43 @@ def test_the_udp_bridge_renders_each_reply_when_it_leaves(gateways) -> None:  # 
 TRAJECTORY = "t,x_mm,y_mm,z_mm,j4,j5,j6,buttons\n0,0,0,0,0,0,0,1\n100,0,0,-2000,0,0,0,1\n"  # -20 mm/s
 
 
+def test_a_force_that_waited_through_a_pause_of_the_packets_is_not_rendered_as_fresh(gateways) -> None:  # type: ignore[no-untyped-def]
+    """The UDP bridge takes its HapticForce at the replies (polled): a force published while the
+    client sends nothing waits in the gateway, and when the client comes back long after the
+    staleness timeout (the scene's 80 ms) it must not be rendered as if it had just arrived: the
+    first reply after the pause is zero (with the force's staleness counted from when it was
+    taken, the reply would carry the full force). Forces that arrive while the client talks are
+    rendered again at once."""
+    import socket
+
+    from haptic_gateway.udp_protocol import format_state, parse_force
+
+    port = free_udp_port()
+    gw = GatewayProc("--device", "openhaptics-udp", "--udp-port", str(port))
+    gateways.append(gw)
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.settimeout(2.0)
+    seq = itertools.count(1)
+
+    def exchange() -> tuple[float, float, float]:
+        client.sendto(format_state((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0, seq=next(seq)), ("127.0.0.1", port))
+        return parse_force(client.recv(256)).force_N
+
+    try:
+        feeder = ForceFeeder(gw, [0.05, 0.0, 0.02])  # -> (0.2, 0, -0.5) N on the stylus
+        wait_until(lambda: np.allclose(exchange(), [0.2, 0.0, -0.5]), 10.0, "the mapped force in a reply")
+        feeder.stop()
+        # the pause: no packet; one force is published at its start and waits in the gateway
+        feeder.pub.put(force([0.05, 0.0, 0.02]))
+        time.sleep(0.25)  # the stimulus: a pause three times the staleness timeout
+        assert exchange() == (0.0, 0.0, 0.0)
+        feeder = ForceFeeder(gw, [0.05, 0.0, 0.02])
+        wait_until(lambda: np.allclose(exchange(), [0.2, 0.0, -0.5]), 10.0, "the force again after the pause")
+        feeder.stop()
+    finally:
+        client.close()
+
+
 def test_c_client_end_to_end_and_gateway_crash_zeroes_within_150ms(tmp_path: Path, gateways) -> None:  # type: ignore[no-untyped-def]
     binary = build(out_dir=tmp_path / "client")
     port = free_udp_port()
