@@ -404,7 +404,8 @@ def test_c_client_end_to_end_and_gateway_crash_zeroes_within_150ms(tmp_path: Pat
     try:
         def rows() -> np.ndarray:
             text = log.read_text() if log.exists() else ""
-            data = [list(map(float, ln.split(","))) for ln in text.splitlines() if ln.count(",") == 3]
+            # whole lines only: the client may be writing the last one (CI once read "t,fx,fy,")
+            data = [list(map(float, ln.split(","))) for ln in text.split("\n")[:-1] if ln.count(",") == 3]
             return np.array(data).reshape(-1, 4)
         wait_until(lambda: len(r := rows()) > 0 and np.allclose(r[-1, 1:], [0.2, 0.0, -0.5]), 10.0,
                    "the mock HD device to render the force")

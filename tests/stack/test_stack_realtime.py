@@ -88,7 +88,8 @@ def test_real_c_client_drives_the_stack(tmp_path: Path) -> None:
 
         def rendered() -> np.ndarray:
             text = log.read_text() if log.exists() else ""
-            rows = [list(map(float, ln.split(","))) for ln in text.splitlines() if ln.count(",") == 3]
+            # whole lines only: the client may be writing the last one
+            rows = [list(map(float, ln.split(","))) for ln in text.split("\n")[:-1] if ln.count(",") == 3]
             return np.array(rows).reshape(-1, 4)
         wait_until(lambda: len(r := rendered()) > 100 and np.abs(r[-1, 1:]).max() > 1e-4, 10,
                    "the mock HD device to render the simulation's force")
