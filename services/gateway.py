@@ -58,6 +58,7 @@ LATENCY_WINDOW = 4096          # packet-in -> OperatorCommand published, last N 
 E2E_LOG_SAMPLES = 600_000      # --e2e-log keeps the newest 10 minutes of samples at 1 kHz
 WATCHED_SERVICES = ("physics", "forces")
 FORCE_RING = 8                 # HapticForces waiting for the next reply (polled), the oldest dropped
+FOREIGN_STAMP_NS = 1_000_000_000  # a HapticForce stamped > 1 s ago (or ahead) was stamped on another host's clock
 
 
 def vec3(a: np.ndarray) -> Array:
@@ -197,14 +198,18 @@ class GatewayService(Service):
         its staleness counts from that poll (the earliest it can have arrived, so a force that
         waited through a pause of the device's packets is never taken for a fresh one; at 1 kHz
         that is at most a millisecond early). Its wait (`force_wait`) starts at its publication
-        (``stamp_ns``: the forces service's monotonic clock, this host's when both run on it)."""
+        (``stamp_ns``: the forces service's monotonic clock, this host's when both run on it; a
+        stamp more than `FOREIGN_STAMP_NS` off is another host's, and the wait then counts from now)."""
         self._newest_force = None
         if self._forces is not None:
             self._forces.poll()
         since, self._last_poll_s = self._last_poll_s, time.monotonic()
         msg = self._newest_force
         if msg is not None:
-            self.on_force(msg, in_ns=msg.stamp_ns, fresh_s=since)
+            in_ns = msg.stamp_ns
+            if not 0 <= time.monotonic_ns() - in_ns <= FOREIGN_STAMP_NS:  # not this host's clock
+                in_ns = 0  # (the wait then counts from now: unknown, not invented)
+            self.on_force(msg, in_ns=in_ns, fresh_s=since)
         self._render()
 
     def on_tick(self, msg: StepTick) -> None:

@@ -500,6 +500,39 @@ def test_the_gateway_reports_how_long_a_force_waits_for_its_reply(gateways, tmp_
     assert np.all(np.diff(rows[:, 0]) > 0) and t_start < rows[0, 0] and rows[-1, 0] < time.monotonic()
 
 
+def test_a_force_stamped_on_another_host_s_clock_does_not_invent_a_wait(gateways) -> None:  # type: ignore[no-untyped-def]
+    """The force's wait starts at its publication stamp, which is the forces service's monotonic
+    clock: from another host (an hour off here) it says nothing, and the wait counts from the
+    reply's poll instead of reporting an hour (the end-to-end figure, stamped by this gateway,
+    is unaffected)."""
+    import socket
+
+    from haptic_gateway.udp_protocol import format_state, parse_force
+    from protocol import ServiceStatus
+
+    port = free_udp_port()
+    gw = GatewayProc("--device", "openhaptics-udp", "--udp-port", str(port))
+    gateways.append(gw)
+    pub = gw.pub("forces", "haptic_force", HapticForce)
+    status = Subscriber(gw.session, keys.topic(gw.sim_id, "gateway", "status"), ServiceStatus)
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.settimeout(2.0)
+    try:
+        for seq in range(1, 41):
+            stamp = time.monotonic_ns()
+            client.sendto(format_state((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0, seq=seq), ("127.0.0.1", port))
+            parse_force(client.recv(256))
+            pub.put(msgspec.structs.replace(force([0.0, 0.01 * seq, 0.0]), trace_ns=stamp,
+                                            stamp_ns=time.monotonic_ns() - 3_600_000_000_000))
+            time.sleep(0.002)  # the stimulus: the next packet follows the force
+        info = status.wait(lambda m: m.info.get("e2e_samples", 0.0) >= 30, timeout=10.0)
+    finally:
+        client.close()
+    assert info is not None, "no end-to-end samples in the gateway's status"
+    assert 0.0 <= info.info["force_wait_p99_ms"] < 1000.0
+    assert info.info["e2e_latency_ms_median"] < 1000.0
+
+
 def test_an_unwritable_e2e_log_is_reported_and_the_gateway_still_stops_cleanly(gateways) -> None:  # type: ignore[no-untyped-def]
     gw = GatewayProc("--device", "mock", "--e2e-log", "/proc/no-such-dir/e2e.csv", "--log-level", "info")
     gateways.append(gw)
