@@ -203,12 +203,12 @@ class GatewayService(Service):
         self._newest_force = None
         if self._forces is not None:
             self._forces.poll()
-        since, self._last_poll_s = self._last_poll_s, time.monotonic()
+        now_ns = time.monotonic_ns()
+        since, self._last_poll_s = self._last_poll_s, now_ns * 1e-9
         msg = self._newest_force
         if msg is not None:
-            in_ns = msg.stamp_ns
-            if not 0 <= time.monotonic_ns() - in_ns <= FOREIGN_STAMP_NS:  # not this host's clock
-                in_ns = 0  # (the wait then counts from now: unknown, not invented)
+            # a stamp off this host's clock (another host's): the wait counts from now, unknown, not invented
+            in_ns = msg.stamp_ns if 0 <= now_ns - msg.stamp_ns <= FOREIGN_STAMP_NS else now_ns
             self.on_force(msg, in_ns=in_ns, fresh_s=since)
         self._render()
 

@@ -457,21 +457,16 @@ def test_zenoh_device_process_drives_the_gateway(gateways) -> None:  # type: ign
     assert got.dp_W.numpy() == pytest.approx([5e-5, 0, 0], abs=1e-15)  # 1 mm / 20 along +X_W
 
 
-def test_the_gateway_reports_how_long_a_force_waits_for_its_reply(gateways, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    """`force_wait_*_ms` is the last part of the end-to-end figure: from the HapticForce's
-    publication (the UDP bridge takes it, polled, right before a reply) to the reply that carries it. Each force here names a device sample stamped 3 ms before it is
-    published, so every sample's end-to-end time exceeds its wait by at least 3 ms, and so do
-    the medians. ``--e2e-log`` writes every sample at the end, the same ones the status counts."""
+def traced_forces_round(gw: GatewayProc, port: int, delay_s: float, stamp_offset_ns: int = 0):  # type: ignore[no-untyped-def]
+    """40 UDP state packets, each answered, then, ``delay_s`` later, a HapticForce that names the
+    packet's device sample (``trace_ns``) and is stamped ``stamp_offset_ns`` off its publication;
+    the next packet follows 2 ms after it. Returns the gateway's first status with >= 30
+    end-to-end samples (None if none came within 10 s)."""
     import socket
 
     from haptic_gateway.udp_protocol import format_state, parse_force
     from protocol import ServiceStatus
 
-    port = free_udp_port()
-    log = tmp_path / "run" / "e2e.csv"
-    t_start = time.monotonic()
-    gw = GatewayProc("--device", "openhaptics-udp", "--udp-port", str(port), "--e2e-log", str(log))
-    gateways.append(gw)
     pub = gw.pub("forces", "haptic_force", HapticForce)
     status = Subscriber(gw.session, keys.topic(gw.sim_id, "gateway", "status"), ServiceStatus)
     client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -481,12 +476,29 @@ def test_the_gateway_reports_how_long_a_force_waits_for_its_reply(gateways, tmp_
             stamp = time.monotonic_ns()
             client.sendto(format_state((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0, seq=seq), ("127.0.0.1", port))
             parse_force(client.recv(256))
-            time.sleep(0.003)  # the stimulus: the force leaves the "forces service" >= 3 ms after its sample
-            pub.put(msgspec.structs.replace(force([0.0, 0.01 * seq, 0.0]), trace_ns=stamp))
+            time.sleep(delay_s)
+            msg = msgspec.structs.replace(force([0.0, 0.01 * seq, 0.0]), trace_ns=stamp)
+            if stamp_offset_ns:
+                msg = msgspec.structs.replace(msg, stamp_ns=time.monotonic_ns() + stamp_offset_ns)
+            pub.put(msg)
             time.sleep(0.002)
-        info = status.wait(lambda m: m.info.get("e2e_samples", 0.0) >= 30, timeout=10.0)
+        return status.wait(lambda m: m.info.get("e2e_samples", 0.0) >= 30, timeout=10.0)
     finally:
         client.close()
+
+
+def test_the_gateway_reports_how_long_a_force_waits_for_its_reply(gateways, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """`force_wait_*_ms` is the last part of the end-to-end figure: from the HapticForce's
+    publication (the UDP bridge takes it, polled, right before a reply) to the reply that carries
+    it. Each force here names a device sample stamped 3 ms before it is published, so every sample's end-to-end time exceeds its wait by at least 3 ms, and so do
+    the medians. ``--e2e-log`` writes every sample at the end, the same ones the status counts."""
+    port = free_udp_port()
+    log = tmp_path / "run" / "e2e.csv"
+    t_start = time.monotonic()
+    gw = GatewayProc("--device", "openhaptics-udp", "--udp-port", str(port), "--e2e-log", str(log))
+    gateways.append(gw)
+    # the stimulus: the force leaves the "forces service" >= 3 ms after its sample
+    info = traced_forces_round(gw, port, delay_s=0.003)
     assert info is not None, "no end-to-end samples in the gateway's status"
     e2e, wait = info.info["e2e_latency_ms_median"], info.info["force_wait_median_ms"]
     assert 0.0 <= wait and e2e >= wait + 3.0
@@ -505,29 +517,10 @@ def test_a_force_stamped_on_another_host_s_clock_does_not_invent_a_wait(gateways
     clock: from another host (an hour off here) it says nothing, and the wait counts from the
     reply's poll instead of reporting an hour (the end-to-end figure, stamped by this gateway,
     is unaffected)."""
-    import socket
-
-    from haptic_gateway.udp_protocol import format_state, parse_force
-    from protocol import ServiceStatus
-
     port = free_udp_port()
     gw = GatewayProc("--device", "openhaptics-udp", "--udp-port", str(port))
     gateways.append(gw)
-    pub = gw.pub("forces", "haptic_force", HapticForce)
-    status = Subscriber(gw.session, keys.topic(gw.sim_id, "gateway", "status"), ServiceStatus)
-    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    client.settimeout(2.0)
-    try:
-        for seq in range(1, 41):
-            stamp = time.monotonic_ns()
-            client.sendto(format_state((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0, seq=seq), ("127.0.0.1", port))
-            parse_force(client.recv(256))
-            pub.put(msgspec.structs.replace(force([0.0, 0.01 * seq, 0.0]), trace_ns=stamp,
-                                            stamp_ns=time.monotonic_ns() - 3_600_000_000_000))
-            time.sleep(0.002)  # the stimulus: the next packet follows the force
-        info = status.wait(lambda m: m.info.get("e2e_samples", 0.0) >= 30, timeout=10.0)
-    finally:
-        client.close()
+    info = traced_forces_round(gw, port, delay_s=0.0, stamp_offset_ns=-3_600_000_000_000)
     assert info is not None, "no end-to-end samples in the gateway's status"
     assert 0.0 <= info.info["force_wait_p99_ms"] < 1000.0
     assert info.info["e2e_latency_ms_median"] < 1000.0
